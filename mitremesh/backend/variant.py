@@ -1,0 +1,83 @@
+"""Variant selection and idempotent per-variant registration of our Mitsuba plugins."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Callable
+
+from .llvm import BackendError, configure_libllvm
+
+log = logging.getLogger(__name__)
+
+DEFAULT_VARIANT = "llvm_ad_rgb"
+ALIASES = {"llvm": "llvm_ad_rgb", "cuda": "cuda_ad_rgb", "cpu": "llvm_ad_rgb", "gpu": "cuda_ad_rgb"}
+
+# kind -> name -> factory(props) ; filled by the render layer through @plugin.
+_PLUGINS: dict[tuple[str, str], Callable] = {}
+_REGISTERED: set[tuple[str, str, str]] = set()
+
+
+def plugin(kind: str, name: str) -> Callable[[Callable], Callable]:
+    """Class decorator: register ``cls`` as Mitsuba plugin ``name`` of ``kind`` on ensure().
+
+    ``kind`` is "integrator", "bsdf", "emitter", "sensor", ... (``mi.register_<kind>``).
+    The class is created lazily per variant by the decorated factory, so defining it does
+    not import mitsuba.
+    """
+
+    def deco(factory: Callable) -> Callable:
+        _PLUGINS[(kind, name)] = factory
+        return factory
+
+    return deco
+
+
+def resolve_variant(variant: str | None) -> str:
+    v = variant or os.environ.get("MITREMESH_VARIANT") or DEFAULT_VARIANT
+    return ALIASES.get(v, v)
+
+
+def active_variant() -> str | None:
+    """The variant Mitsuba currently uses, or None when mitsuba is not imported/set."""
+    if "mitsuba" not in sys.modules:
+        return None
+    import mitsuba as mi
+
+    return mi.variant()
+
+
+def ensure(variant: str | None = None):
+    """Make Mitsuba usable with ``variant`` (default llvm_ad_rgb) and register our plugins.
+
+    Safe to call many times: the variant is set only when it changes and each plugin is
+    registered once per variant. Returns the ``mitsuba`` module.
+
+    Raises:
+        BackendError: the variant is unknown or cannot run here (no libLLVM >= 16, no GPU).
+    """
+    variant = resolve_variant(variant)
+    if variant.startswith("llvm") and "drjit" not in sys.modules:
+        configure_libllvm()  # before drjit initializes its LLVM backend
+    import drjit as dr
+    import mitsuba as mi
+
+    if variant not in mi.variants():
+        raise BackendError(f"unknown Mitsuba variant {variant!r}; available: {mi.variants()}")
+    backend = dr.JitBackend.CUDA if variant.startswith("cuda") else dr.JitBackend.LLVM
+    if variant.split("_")[0] in ("llvm", "cuda") and not dr.has_backend(backend):
+        what = "a CUDA GPU and driver" if backend == dr.JitBackend.CUDA else "libLLVM >= 16"
+        raise BackendError(f"variant {variant!r} is not available on this machine (needs {what})")
+    if mi.variant() != variant:
+        mi.set_variant(variant)
+        log.debug("mitsuba variant set to %s", variant)
+    for (kind, name), factory in _PLUGINS.items():
+        key = (variant, kind, name)
+        if key in _REGISTERED:
+            continue
+        register = getattr(mi, f"register_{kind}")
+        cls = factory()
+        register(name, lambda props, _cls=cls: _cls(props))
+        _REGISTERED.add(key)
+    return mi

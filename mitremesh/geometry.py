@@ -1,0 +1,111 @@
+"""Vectorized geometry on (positions, faces) arrays: edges, normals, areas, Laplacian, sizes."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def face_normals(positions: np.ndarray, faces: np.ndarray, normalize: bool = True) -> np.ndarray:
+    """(F, 3) face normals (unit, or area-weighted ×2 when ``normalize`` is false)."""
+    v0, v1, v2 = (positions[faces[:, i]] for i in range(3))
+    n = np.cross(v1 - v0, v2 - v0)
+    if normalize:
+        n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
+    return n
+
+
+def face_areas(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) triangle areas."""
+    return 0.5 * np.linalg.norm(face_normals(positions, faces, normalize=False), axis=1)
+
+
+def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) unit area-weighted vertex normals (zero for unreferenced vertices)."""
+    n = face_normals(positions, faces, normalize=False)
+    vn = np.zeros_like(positions)
+    for i in range(3):
+        np.add.at(vn, faces[:, i], n)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.where(norm > 1e-20, vn / np.maximum(norm, 1e-20), 0.0)
+
+
+def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique undirected edges.
+
+    Returns:
+        edges: (E, 2) int64 with edges[:, 0] < edges[:, 1].
+        face_edges: (F, 3) int64; face_edges[f, i] is the edge from corner i to corner
+            (i + 1) % 3 of face f.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    half = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)  # (3F, 2)
+    half = np.sort(half, axis=1)
+    n = int(f.max()) + 1 if f.size else 1
+    key = half[:, 0] * n + half[:, 1]
+    ukey, inverse = np.unique(key, return_inverse=True)
+    edges = np.stack([ukey // n, ukey % n], axis=1)
+    return edges, inverse.reshape(-1, 3)
+
+
+def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(E,) lengths of ``edges`` (E, 2)."""
+    return np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1)
+
+
+def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:
+    edges, _ = unique_edges(faces)
+    return float(edge_lengths(positions, edges).mean())
+
+
+def adjacency(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
+    """(V, V) symmetric 0/1 vertex adjacency matrix."""
+    edges, _ = unique_edges(faces)
+    i = np.concatenate([edges[:, 0], edges[:, 1]])
+    j = np.concatenate([edges[:, 1], edges[:, 0]])
+    a = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(num_vertices, num_vertices))
+    return a.tocsr()
+
+
+def uniform_laplacian(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
+    """(V, V) uniform Laplacian L = I - D^-1 A, so (L @ x)_i = x_i - mean of 1-ring."""
+    a = adjacency(num_vertices, faces)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
+    eye = sp.diags((deg > 0).astype(np.float64))
+    return (eye - sp.diags(inv) @ a).tocsr()
+
+
+def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return positions.min(axis=0), positions.max(axis=0)
+
+
+def bbox_diagonal(positions: np.ndarray) -> float:
+    lo, hi = bounding_box(positions)
+    return float(np.linalg.norm(hi - lo))
+
+
+def euler_characteristic(num_vertices: int, faces: np.ndarray) -> int:
+    edges, _ = unique_edges(faces)
+    return int(num_vertices - len(edges) + len(faces))
+
+
+def sample_surface(
+    positions: np.ndarray, faces: np.ndarray, count: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted random points on the surface.
+
+    Returns:
+        points: (count, 3); face_index: (count,) int64.
+    """
+    rng = np.random.default_rng(seed)
+    area = face_areas(positions, faces)
+    total = area.sum()
+    if total <= 0:
+        raise ValueError("cannot sample a surface of zero area")
+    fi = rng.choice(len(faces), size=count, p=area / total)
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    v0, v1, v2 = (positions[faces[fi, i]] for i in range(3))
+    return v0 + u[:, None] * (v1 - v0) + v[:, None] * (v2 - v0), fi

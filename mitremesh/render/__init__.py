@@ -1,0 +1,1 @@
+"""Rendering layer: scene assembly, the vertex-colour integrator, view batches, visibility."""

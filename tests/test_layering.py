@@ -1,0 +1,126 @@
+"""DESIGN.md §3: modules import only downward; numpy layers never load mitsuba."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "mitremesh"
+
+# top-level module/package of mitremesh -> layer (DESIGN.md §3; fractions order the
+# modules inside one layer so that same-layer imports stay acyclic)
+LAYERS = {
+    "errors": 0,
+    "atomic": 0.1,
+    "config": 0.2,
+    "mesh": 1,
+    "geometry": 2,
+    "io": 3,
+    "metrics": 3,
+    "remesh": 3.5,
+    "density": 3.5,
+    "procedural": 3.5,
+    "gaussians": 4,
+    "backend": 5,
+    "render": 6,
+    "optimize": 7,
+    "init": 8,
+    "relight": 8,
+    "scenegen": 8,
+    "evaluate": 8,
+    "pipeline": 8.5,
+    "cli": 9,
+    "__main__": 9.5,
+}
+NUMPY_LAYERS = [m for m, layer in LAYERS.items() if layer <= 4]
+HEAVY = {"mitsuba", "drjit"}
+
+
+def _top(path: Path) -> str:
+    rel = path.relative_to(PKG)
+    return rel.parts[0].removesuffix(".py")
+
+
+def _imports(path: Path) -> list[tuple[str, int]]:
+    """(imported mitremesh top-level module or external root, line) for every import."""
+    tree = ast.parse(path.read_text())
+    rel = path.relative_to(PKG)
+    depth = len(rel.parts) - 1  # package depth of the file
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                parts = a.name.split(".")
+                out.append(
+                    (
+                        parts[1] if parts[0] == "mitremesh" and len(parts) > 1 else parts[0],
+                        node.lineno,
+                    )
+                )
+        elif isinstance(node, ast.ImportFrom):
+            if node.level == 0:
+                parts = (node.module or "").split(".")
+                if parts[0] == "mitremesh":
+                    if len(parts) > 1:
+                        out.append((parts[1], node.lineno))
+                    else:
+                        out.extend((a.name, node.lineno) for a in node.names)
+                else:
+                    out.append((parts[0], node.lineno))
+            else:
+                up = node.level - 1
+                base = list(rel.parts[:depth])[: max(0, depth - up)]
+                mod = base + (node.module.split(".") if node.module else [])
+                if mod:
+                    out.append((mod[0].removesuffix(".py"), node.lineno))
+                else:
+                    out.extend((a.name, node.lineno) for a in node.names)
+    return out
+
+
+def test_every_module_has_a_layer():
+    for path in PKG.rglob("*.py"):
+        if path.name == "__init__.py" and path.parent == PKG:
+            continue
+        assert _top(path) in LAYERS, f"{path}: module {_top(path)!r} has no layer in LAYERS"
+
+
+def test_imports_only_go_down():
+    bad = []
+    for path in PKG.rglob("*.py"):
+        if path.name == "__init__.py" and path.parent == PKG:
+            continue
+        here = _top(path)
+        layer = LAYERS[here]
+        for mod, line in _imports(path):
+            if mod in LAYERS and mod != here and LAYERS[mod] >= layer:
+                bad.append(
+                    f"{path.relative_to(PKG)}:{line} (layer {layer}) imports {mod} (layer {LAYERS[mod]})"
+                )
+            if mod in HEAVY and layer < 5:
+                bad.append(f"{path.relative_to(PKG)}:{line} (layer {layer}) imports {mod}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("module", ["mitremesh"] + [f"mitremesh.{m}" for m in NUMPY_LAYERS])
+def test_numpy_layers_do_not_load_mitsuba(module):
+    if (
+        not (
+            (PKG / module.split(".")[-1]).is_dir() or (PKG / f"{module.split('.')[-1]}.py").exists()
+        )
+        and module != "mitremesh"
+    ):
+        pytest.skip(f"{module} does not exist yet")
+    code = (
+        f"import sys, importlib, pkgutil; m = importlib.import_module({module!r})\n"
+        "if hasattr(m, '__path__'):\n"
+        "    for i in pkgutil.walk_packages(m.__path__, m.__name__ + '.'): importlib.import_module(i.name)\n"
+        "bad = [k for k in ('mitsuba', 'drjit') if k in sys.modules]\n"
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, f"importing {module} loaded {r.stdout.strip()}\n{r.stderr}"
