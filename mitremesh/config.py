@@ -107,3 +107,54 @@ def load(cls: type[T], path: str | os.PathLike) -> T:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: invalid TOML: {e}") from None
     return from_dict(cls, data, str(path))
+
+
+# ---------------------------------------------------------------------------------------
+# Concern dataclasses. Lengths are in units of the scene size (bounding-box diagonal)
+# unless a field says otherwise, so presets transfer between scenes.
+# ---------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class RenderConfig:
+    """Differentiable rendering of vertex-coloured meshes.
+
+    Attributes:
+        variant: Mitsuba variant; None = $MITREMESH_VARIANT or llvm_ad_rgb.
+        spp: samples per pixel of the interior (primal/colour) pass.
+        spp_silhouette: samples per pixel of the projective silhouette pass (0 = no
+            visibility gradients, interior terms only).
+        background: RGB returned where no surface is hit.
+        capacity_growth: vertex/face buffers are padded to the next power of this factor so
+            that size changes do not recompile kernels.
+    """
+
+    variant: str | None = None
+    spp: int = 2
+    spp_silhouette: int = 1
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    capacity_growth: float = 1.25
+
+
+@dataclasses.dataclass
+class RemeshConfig:
+    """Topology updates (DESIGN §5) and texture-based edge length control (§8).
+
+    Attributes:
+        epsilon: edge-length tolerance: lo = ref·(1-f)·(1-ε), hi = ref·(1-f)·(1+ε).
+        flip_every: run edge flips on every m-th remesh call (0 = never).
+        density_floor: lower bound of the factor (1-f), our deviation from the paper that
+            stops fully textured regions from splitting forever.
+        use_density: TELC on/off (off = f ≡ 0, the ablation).
+        max_vertices: hard cap on the vertex count (0 = unlimited).
+        shortest_prob: probability that a flagged face nominates its shortest edge.
+        seed: RNG seed for nominations.
+    """
+
+    epsilon: float = 0.5
+    flip_every: int = 2
+    density_floor: float = 0.2
+    use_density: bool = True
+    max_vertices: int = 1_000_000
+    shortest_prob: float = 0.8
+    seed: int = 0
