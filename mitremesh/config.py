@@ -158,3 +158,114 @@ class RemeshConfig:
     max_vertices: int = 1_000_000
     shortest_prob: float = 0.8
     seed: int = 0
+
+
+@dataclasses.dataclass
+class LossConfig:
+    """Loss weights (DESIGN §7): L = λ_rgb·L_rgb + λ_geo·L_geo + λ_reg·L_reg (+ λ_mask·L_mask).
+
+    Attributes:
+        w_rgb: λ_rgb; 0 disables the photometric loss (ablation "w/o RGB").
+        w_geo: λ_geo on |n - n̂|₁ + |d - d̂|₁ against the initial mesh's pseudo-GT maps;
+            0 disables it (ablation "w/o GEO"). Depth is divided by the scene diagonal.
+        w_reg: λ_reg on mean ‖Lv‖² + mean ‖N_f - N̄_f‖²; the Laplacian term is divided by
+            the squared mean edge length so the weight does not depend on the scene scale.
+        w_mask: weight of the silhouette term mean |alpha - mask| where masks exist.
+        ssim_weight: share of (1 - SSIM) in L_rgb (the rest is L1).
+        w_normal_consistency: relative weight of the normal-consistency part of L_reg.
+    """
+
+    w_rgb: float = 3.0
+    w_geo: float = 0.1
+    w_reg: float = 0.3
+    w_mask: float = 1.0
+    ssim_weight: float = 0.2
+    w_normal_consistency: float = 1.0
+
+
+@dataclasses.dataclass
+class OptimConfig:
+    """Palfinger's adaptive vertex step plus Adam on colours (DESIGN §6).
+
+    Attributes:
+        lr: position step in units of each vertex's reference edge length.
+        lr_ramp: steps over which lr ramps up linearly from 0.
+        betas: EMA factors (β1, β2) of the first and second gradient moments.
+        nu_ref: target speed ν_ref of the edge-length controller.
+        gain: controller gain of ref_len ← ref_len·(1 + gain·(ν − ν_ref)).
+        w_lap: weight of the ν-scaled Laplacian smoothing term added to the gradient.
+        clip: component-wise gradient clip at clip·|m1| (after the first step).
+        color_lr: Adam learning rate of the vertex colours.
+        color_betas: Adam betas of the colours.
+    """
+
+    lr: float = 0.3
+    lr_ramp: int = 20
+    betas: tuple[float, float] = (0.8, 0.8)
+    nu_ref: float = 0.3
+    gain: float = 0.2
+    w_lap: float = 0.02
+    clip: float = 10.0
+    color_lr: float = 0.02
+    color_betas: tuple[float, float] = (0.9, 0.99)
+
+
+@dataclasses.dataclass
+class RefineConfig:
+    """The whole refinement run (one table per concern in TOML).
+
+    Attributes:
+        iterations: optimization steps.
+        views_per_step: views rendered per step (one BVH update serves them all).
+        remesh_every: steps between remesh calls (k); 0 disables remeshing.
+        edge_limits: (min, max) reference edge length as fractions of the initial mesh's
+            bounding-box diagonal.
+        init_edge: initial reference edge length as a fraction of the diagonal (0 = the
+            initial mesh's mean edge length, clamped to edge_limits).
+        optimize_positions: False freezes the geometry (colour-only phase).
+        optimize_colors: False freezes the colours.
+        density_every: recompute TELC density every n remesh calls (0 = only carry it).
+        downscale: image downscale factor applied on load.
+        checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
+        seed: seed of view sampling and remeshing.
+    """
+
+    iterations: int = 300
+    views_per_step: int = 1
+    remesh_every: int = 10
+    edge_limits: tuple[float, float] = (0.004, 0.04)
+    init_edge: float = 0.0
+    optimize_positions: bool = True
+    optimize_colors: bool = True
+    density_every: int = 5
+    downscale: float = 1.0
+    checkpoint_every: int = 100
+    seed: int = 0
+    render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
+    remesh: RemeshConfig = dataclasses.field(default_factory=RemeshConfig)
+    loss: LossConfig = dataclasses.field(default_factory=LossConfig)
+    optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
+
+
+def preset(name: str) -> RefineConfig:
+    """Named presets.
+
+    - ``synthetic``: generated scenes and NeRF-synthetic captures on a CPU budget.
+    - ``dtu``/``dtc``: the paper's settings, 1000 iterations, edge limits DTU (1e-4, 1e-3)
+      and DTC (4e-4, 4e-3) in normalized units (object inside the unit sphere, i.e. a
+      bounding-box diagonal of about 2, so the fractions below are half the paper's
+      numbers), ε 0.5.
+    - ``fast``: a short smoke-test run.
+    """
+    if name == "synthetic":
+        return RefineConfig()
+    if name == "dtu":
+        return RefineConfig(iterations=1000, edge_limits=(0.5e-4, 0.5e-3))
+    if name == "dtc":
+        return RefineConfig(iterations=1000, edge_limits=(2e-4, 2e-3))
+    if name == "fast":
+        return RefineConfig(iterations=40, remesh_every=10, checkpoint_every=0)
+    raise ConfigError(f"unknown preset {name!r}; known: synthetic, dtu, dtc, fast")
+
+
+PRESETS = ("synthetic", "dtu", "dtc", "fast")
