@@ -1,0 +1,1 @@
+"""Optimization layer: losses, the adaptive optimizer, the refinement loop, checkpoints."""

@@ -1,0 +1,87 @@
+"""Palfinger's adaptive vertex step plus Adam on vertex colours (DESIGN §6), numpy.
+
+All per-vertex optimizer state lives in the mesh's attribute table (``m1``, ``m2``, ``nu``,
+``ref_len``, ``c_m1``, ``c_m2``) so that the remesher carries it through split and collapse
+with the merge rules of :mod:`mitremesh.mesh` (second moments merge as ((√a+√b)/2)²).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..config import OptimConfig
+from ..mesh import Mesh
+
+STATE = {"m1": 3, "m2": 1, "nu": 1, "c_m1": 3, "c_m2": 3}
+
+
+def init_state(mesh: Mesh, ref_len: float) -> None:
+    """Add zeroed optimizer columns and a constant ``ref_len`` to ``mesh`` (in place)."""
+    for name, k in STATE.items():
+        if name not in mesh.attrs:
+            mesh.set_attr(name, np.zeros((mesh.V, k)))
+    if "ref_len" not in mesh.attrs:
+        mesh.set_attr("ref_len", np.full((mesh.V, 1), float(ref_len)))
+
+
+class AdaptiveOptimizer:
+    """One step updates positions and colours of a :class:`Mesh` in place.
+
+    Args:
+        cfg: optimizer settings.
+        step: number of steps already taken (for bias correction and the lr ramp; restored
+            from checkpoints).
+    """
+
+    def __init__(self, cfg: OptimConfig, step: int = 0):
+        self.cfg = cfg
+        self.step_count = int(step)
+
+    def _lr(self) -> float:
+        ramp = max(self.cfg.lr_ramp, 1)
+        return self.cfg.lr * min(1.0, self.step_count / ramp)
+
+    def step_positions(self, mesh: Mesh, grad: np.ndarray, lap: sp.csr_matrix) -> None:
+        """Adaptive step of positions from the loss gradient ``grad`` (V, 3).
+
+        ``lap`` is the uniform Laplacian (I - D⁻¹A) of the current topology: the ν-scaled
+        term ``w_lap·ν·(v − mean of 1-ring)`` is added to the gradient.
+        """
+        cfg = self.cfg
+        b1, b2 = cfg.betas
+        t = self.step_count
+        m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
+        g = grad + cfg.w_lap * nu * (lap @ mesh.positions)
+        if t > 1 and cfg.clip > 0:
+            lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
+            # A component that has had no gradient yet (lim == 0) must not stay frozen.
+            g = np.where(lim > 0, np.clip(g, -lim, lim), g)
+        m1[:] = b1 * m1 + (1 - b1) * g
+        m2[:] = b2 * m2 + (1 - b2) * (g * g).sum(axis=1, keepdims=True)
+        m1h = m1 / (1 - b1**t)
+        m2h = m2 / (1 - b2**t)
+        velocity = m1h / (np.sqrt(m2h) + 1e-8)
+        nu[:] = np.linalg.norm(velocity, axis=1, keepdims=True)
+        mesh.positions -= self._lr() * mesh.attrs["ref_len"] * velocity
+
+    def step_colors(self, mesh: Mesh, grad: np.ndarray) -> None:
+        """Adam step of ``mesh.attrs['color']`` from ``grad`` (V, 3), clamped to [0, 1]."""
+        b1, b2 = self.cfg.color_betas
+        t = self.step_count
+        m1, m2 = mesh.attrs["c_m1"], mesh.attrs["c_m2"]
+        m1[:] = b1 * m1 + (1 - b1) * grad
+        m2[:] = b2 * m2 + (1 - b2) * grad * grad
+        upd = (m1 / (1 - b1**t)) / (np.sqrt(m2 / (1 - b2**t)) + 1e-8)
+        c = mesh.attrs["color"]
+        c[:] = np.clip(c - self.cfg.color_lr * upd, 0.0, 1.0)
+
+    def advance(self) -> None:
+        """Start a new step (call once per iteration before step_positions/step_colors)."""
+        self.step_count += 1
+
+    def update_ref_len(self, mesh: Mesh, lo: float, hi: float) -> None:
+        """ref_len ← clamp(ref_len·(1 + gain·(ν − ν_ref)), lo, hi), per vertex."""
+        cfg = self.cfg
+        r = mesh.attrs["ref_len"]
+        r[:] = np.clip(r * (1 + cfg.gain * (mesh.attrs["nu"] - cfg.nu_ref)), lo, hi)

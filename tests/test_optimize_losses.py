@@ -1,0 +1,143 @@
+"""Finite-difference checks of the numpy losses, regularizers and the optimizer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mitremesh.config import OptimConfig
+from mitremesh.geometry import uniform_laplacian
+from mitremesh.mesh import Mesh
+from mitremesh.optimize.losses import l1_loss, rgb_loss, ssim_loss
+from mitremesh.optimize.optimizer import AdaptiveOptimizer, init_state
+from mitremesh.optimize.regularizers import Regularizer, laplacian_loss, normal_consistency_loss
+
+
+def _fd_check(fun, x, grad, idx, h=1e-3, rtol=2e-2, atol=1e-6):
+    for i in idx:
+        xp, xm = x.copy(), x.copy()
+        xp.flat[i] += h
+        xm.flat[i] -= h
+        fd = (fun(xp) - fun(xm)) / (2 * h)
+        assert abs(fd - grad.flat[i]) <= atol + rtol * abs(fd), (i, fd, grad.flat[i])
+
+
+def test_ssim_identical_is_zero_loss():
+    rng = np.random.default_rng(0)
+    img = rng.random((20, 24, 3)).astype(np.float32)
+    v, g = ssim_loss(img, img)
+    assert abs(v) < 1e-5
+    assert np.abs(g).max() < 1e-4
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_ssim_gradient_matches_finite_differences(masked):
+    rng = np.random.default_rng(1)
+    x = rng.random((16, 18, 3)).astype(np.float64)
+    y = rng.random((16, 18, 3)).astype(np.float64)
+    mask = (rng.random((16, 18)) > 0.3) if masked else None
+    _, g = ssim_loss(x.astype(np.float32), y.astype(np.float32), mask)
+    idx = rng.choice(x.size, 25, replace=False)
+    _fd_check(
+        lambda z: ssim_loss(z.astype(np.float32), y.astype(np.float32), mask)[0],
+        x,
+        g,
+        idx,
+        h=1e-2,
+        rtol=5e-2,
+        atol=2e-5,
+    )
+
+
+def test_l1_and_rgb_gradients():
+    rng = np.random.default_rng(2)
+    x = rng.random((8, 8, 3))
+    y = rng.random((8, 8, 3))
+    _, g = l1_loss(x, y)
+    idx = rng.choice(x.size, 20, replace=False)
+    _fd_check(lambda z: l1_loss(z, y)[0], x, g, idx, h=1e-5)
+    v, g = rgb_loss(x.astype(np.float32), y.astype(np.float32), None, 0.2)
+    assert v > 0
+    _fd_check(
+        lambda z: rgb_loss(z.astype(np.float32), y.astype(np.float32), None, 0.2)[0],
+        x,
+        g,
+        idx,
+        h=1e-2,
+        rtol=5e-2,
+        atol=2e-5,
+    )
+
+
+def _icosphere(subdiv=2):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=subdiv)
+    return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+
+def test_regularizer_gradients():
+    v, f = _icosphere(1)
+    rng = np.random.default_rng(3)
+    v = v + 0.05 * rng.normal(size=v.shape)
+    lap = uniform_laplacian(len(v), f)
+    _, g = laplacian_loss(v, lap, 0.3)
+    idx = rng.choice(v.size, 20, replace=False)
+    _fd_check(lambda z: laplacian_loss(z, lap, 0.3)[0], v, g, idx, h=1e-5)
+    reg = Regularizer(len(v), f)
+    _, g = normal_consistency_loss(v, f, reg.adj_mean)
+    _fd_check(
+        lambda z: normal_consistency_loss(z, f, reg.adj_mean)[0], v, g, idx, h=1e-6, atol=1e-7
+    )
+
+
+def test_normal_consistency_zero_on_plane():
+    xs, ys = np.meshgrid(np.arange(5.0), np.arange(5.0))
+    v = np.stack([xs.ravel(), ys.ravel(), np.zeros(25)], 1)
+    idx = np.arange(25).reshape(5, 5)
+    a, b, c, d = (
+        idx[:-1, :-1].ravel(),
+        idx[:-1, 1:].ravel(),
+        idx[1:, :-1].ravel(),
+        idx[1:, 1:].ravel(),
+    )
+    f = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    reg = Regularizer(25, f)
+    val, _ = normal_consistency_loss(v, f, reg.adj_mean)
+    assert val < 1e-12
+
+
+def test_adaptive_optimizer_descends_quadratic():
+    """Minimizing ‖v − target‖² moves every vertex to its target."""
+    v, f = _icosphere(1)
+    target = v * 1.3
+    mesh = Mesh(v.copy(), f, {"color": np.full((len(v), 3), 0.5)})
+    init_state(mesh, ref_len=0.1)
+    opt = AdaptiveOptimizer(OptimConfig(w_lap=0.0, lr=0.3, lr_ramp=5))
+    lap = uniform_laplacian(mesh.V, f)
+    start = np.linalg.norm(mesh.positions - target, axis=1).mean()
+    for _ in range(200):
+        opt.advance()
+        opt.step_positions(mesh, 2 * (mesh.positions - target), lap)
+        opt.step_colors(mesh, 2 * (mesh.attrs["color"] - 0.8))
+    end = np.linalg.norm(mesh.positions - target, axis=1).mean()
+    assert end < 0.05 * start
+    assert np.allclose(mesh.attrs["color"], 0.8, atol=0.02)
+
+
+def test_clip_does_not_freeze_components_without_history():
+    v, f = _icosphere(0)
+    mesh = Mesh(v.copy(), f)
+    init_state(mesh, ref_len=0.1)
+    opt = AdaptiveOptimizer(OptimConfig(w_lap=0.0))
+    lap = uniform_laplacian(mesh.V, f)
+    g = np.zeros_like(v)
+    g[:, 0] = 1.0
+    opt.advance()
+    opt.step_positions(mesh, g, lap)
+    before = mesh.positions.copy()
+    g2 = np.zeros_like(v)
+    g2[:, 1] = 1.0  # a component that had no gradient in step 1
+    opt.advance()
+    opt.step_positions(mesh, g2, lap)
+    assert np.all(np.abs(mesh.positions[:, 1] - before[:, 1]) > 0)
