@@ -149,6 +149,8 @@ class RemeshConfig:
         max_vertices: hard cap on the vertex count (0 = unlimited).
         shortest_prob: probability that a flagged face nominates its shortest edge.
         seed: RNG seed for nominations.
+        max_growth: one remesh call may grow the vertex count at most by this factor
+            (0 = unlimited); with TELC it stops textured regions from exploding at once.
     """
 
     epsilon: float = 0.5
@@ -158,6 +160,7 @@ class RemeshConfig:
     max_vertices: int = 1_000_000
     shortest_prob: float = 0.8
     seed: int = 0
+    max_growth: float = 2.0
 
 
 @dataclasses.dataclass
