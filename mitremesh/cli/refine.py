@@ -1,0 +1,103 @@
+"""``mitremesh refine``: refine an initial mesh against a capture."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+NAME = "refine"
+HELP = "refine an initial mesh against calibrated photos (writes refined.ply, stats, renders)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_argument_group("input")
+    src.add_argument("--capture", type=Path, help="capture folder (NeRF, COLMAP text, DTU npz)")
+    src.add_argument("--scene", type=Path, help="Mitsuba scene XML (sensors + mesh + images)")
+    src.add_argument("--mesh", type=Path, help="initial mesh (PLY/OBJ); default: from --init")
+    src.add_argument(
+        "--init",
+        choices=["visual_hull", "depth", "gaussians", "auto"],
+        help="build the initial mesh first (see `mitremesh init`)",
+    )
+    src.add_argument("--gaussians", type=Path, help="3DGS PLY for --init gaussians")
+    src.add_argument("--depth", type=Path, help="depth-map folder for --init depth")
+    src.add_argument("--gt", type=Path, help="ground-truth mesh: report Chamfer distances")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    cfg = p.add_argument_group("configuration")
+    cfg.add_argument("--config", type=Path, help="TOML config (see config.toml of a run)")
+    cfg.add_argument("--preset", default="synthetic", help="synthetic | dtu | dtc | fast")
+    cfg.add_argument("--iterations", type=int, help="override the number of steps")
+    cfg.add_argument("--downscale", type=float, help="image downscale factor on load")
+    cfg.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    abl = p.add_argument_group("ablations")
+    abl.add_argument("--no-rgb", action="store_true", help="no photometric loss")
+    abl.add_argument("--no-geo", action="store_true", help="no pseudo-GT depth/normal loss")
+    abl.add_argument("--no-telc", action="store_true", help="texture density f = 0")
+    abl.add_argument("--no-remesh", action="store_true", help="fixed topology")
+    abl.add_argument("--no-flips", action="store_true", help="no edge flips")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_config(args):
+    from ..config import RefineConfig, load, preset
+
+    cfg = load(RefineConfig, args.config) if args.config else preset(args.preset)
+    if args.iterations is not None:
+        cfg.iterations = args.iterations
+    if args.downscale is not None:
+        cfg.downscale = args.downscale
+    if args.no_rgb:
+        cfg.loss.w_rgb = 0.0
+    if args.no_geo:
+        cfg.loss.w_geo = 0.0
+    if args.no_telc:
+        cfg.remesh.use_density = False
+    if args.no_remesh:
+        cfg.remesh_every = 0
+    if args.no_flips:
+        cfg.remesh.flip_every = 0
+    return dataclasses.replace(cfg)
+
+
+def run(args) -> int:
+    from ..errors import InputError
+    from ..io.meshes import load_mesh
+    from ..pipeline import load_inputs, refine_to_folder
+
+    if (args.capture is None) == (args.scene is None):
+        raise InputError("give exactly one of --capture DIR or --scene scene.xml")
+    cfg = build_config(args)
+    capture, mesh = load_inputs(
+        capture=args.capture,
+        scene=args.scene,
+        mesh=args.mesh,
+        init=args.init,
+        gaussians=args.gaussians,
+        depth=args.depth,
+        downscale=cfg.downscale,
+    )
+    gt = load_mesh(args.gt) if args.gt else None
+    summary = refine_to_folder(
+        capture,
+        mesh,
+        args.out,
+        cfg,
+        gt=gt,
+        resume=args.resume,
+        progress=not args.quiet,
+        inputs=[p for p in (args.mesh, args.gt, args.gaussians) if p is not None],
+    )
+    keys = [
+        "vertices_init",
+        "vertices",
+        "psnr_init",
+        "psnr_refined",
+        "cd_init",
+        "cd_refined",
+        "seconds",
+    ]
+    print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
+    print(f"wrote {args.out}/refined.ply, stats.json, before_after.png, loss.png")
+    return 0

@@ -1,0 +1,96 @@
+"""Pictures and numbers of a refinement run: held-out metrics, before/after renders, plots."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_bytes_atomic
+from ..mesh import Mesh
+from ..metrics import psnr, ssim
+from ..render.renderer import MeshRenderer
+
+
+def render_metrics(renderer: MeshRenderer, capture, mesh: Mesh, view_ids, spp: int = 4) -> dict:
+    """Mean PSNR/SSIM of ``mesh`` renders against the photos of ``view_ids``.
+
+    Returns a dict with ``psnr``, ``ssim`` (unmasked) and ``psnr_masked``/``ssim_masked``
+    (inside the masks, when the capture has masks), plus the per-view lists and renders.
+    """
+    renderer.set_mesh(mesh.positions, mesh.faces, mesh.attrs["color"])
+    rows, renders = [], {}
+    for i in view_ids:
+        view = capture.views[int(i)]
+        img = renderer.render(int(i), channels=("rgb",), spp=spp, seed=20_000 + int(i))["rgb"]
+        img = np.clip(img, 0, 1)
+        renders[int(i)] = img
+        row = {"view": int(i), "psnr": psnr(img, view.image), "ssim": ssim(img, view.image)}
+        if view.mask is not None:
+            row["psnr_masked"] = psnr(img, view.image, view.mask)
+            row["ssim_masked"] = ssim(img, view.image, view.mask)
+        rows.append(row)
+    out = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "view"}
+    out["per_view"] = rows
+    return out, renders
+
+
+def before_after_png(
+    path: str | Path, photos, before, after, labels=("photo", "initial", "refined")
+):
+    """Write a grid (one row per view: photo | before | after) as PNG, atomically."""
+    import cv2
+
+    rows = []
+    for p, b, a in zip(photos, before, after):
+        rows.append(np.concatenate([p, b, a], axis=1))
+    grid = np.concatenate(rows, axis=0)
+    img = (np.clip(grid, 0, 1) * 255 + 0.5).astype(np.uint8)
+    h = max(14, img.shape[1] // 60)
+    header = np.full((h * 2, img.shape[1], 3), 255, np.uint8)
+    w = img.shape[1] // 3
+    for k, text in enumerate(labels):
+        cv2.putText(
+            header,
+            text,
+            (k * w + 4, int(h * 1.5)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            h / 28,
+            (0, 0, 0),
+            1,
+            cv2.LINE_AA,
+        )
+    img = np.concatenate([header, img], axis=0)
+    ok, buf = cv2.imencode(".png", img[..., ::-1])
+    if not ok:
+        raise RuntimeError(f"{path}: PNG encoding failed")
+    write_bytes_atomic(path, buf.tobytes())
+
+
+def loss_plot_png(path: str | Path, stats: dict) -> None:
+    """Loss terms and vertex count over the steps, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = stats["steps"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    keys = sorted({k for s in steps for k in s if k != "step"})
+    x = [s["step"] for s in steps]
+    for k in keys:
+        ax1.plot(x, [s.get(k, np.nan) for s in steps], label=k, lw=1)
+    ax1.set_yscale("log")
+    ax1.set_xlabel("step")
+    ax1.set_title("loss")
+    ax1.legend(fontsize=7)
+    vx, vy = zip(*stats["vertices"])
+    ax2.step(vx, vy, where="post")
+    ax2.set_xlabel("step")
+    ax2.set_title("vertices")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    write_bytes_atomic(path, buf.getvalue())

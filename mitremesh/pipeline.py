@@ -1,0 +1,151 @@
+"""End-to-end jobs used by the CLI and by scripts: refine a capture into an output folder.
+
+Outputs of :func:`refine_to_folder` (all written atomically, inputs never touched):
+``refined.ply`` (uchar colours), ``config.toml``, ``stats.json`` (per-step losses, vertex
+counts, time split, metrics), ``before_after.png``, ``loss.png``, ``checkpoint.npz``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from . import config as config_mod
+from .atomic import write_text_atomic
+from .config import RefineConfig
+from .errors import InputError
+from .io.meshes import save_mesh
+from .mesh import Mesh
+from .metrics import chamfer
+from .optimize.refine import refine
+from .optimize.report import before_after_png, loss_plot_png, render_metrics
+from .render.renderer import MeshRenderer
+
+log = logging.getLogger(__name__)
+
+
+def load_inputs(
+    capture: Path | None = None,
+    scene: Path | None = None,
+    mesh: Path | None = None,
+    init: str | None = None,
+    gaussians: Path | None = None,
+    depth: Path | None = None,
+    downscale: float = 1.0,
+):
+    """Load (capture, initial mesh) from a capture folder or a Mitsuba scene XML.
+
+    The mesh comes from ``mesh``, else from the scene XML, else from the initial-mesh step
+    ``init`` (visual hull from masks, TSDF of depth maps or of a 3DGS PLY).
+    """
+    from .io.capture import load_capture
+    from .io.meshes import load_mesh
+
+    xml_mesh = None
+    if scene is not None:
+        from .render.scene_xml import load_scene_xml
+
+        capture, xml_mesh = load_scene_xml(scene, downscale=downscale)
+    else:
+        capture = load_capture(capture, downscale=downscale)
+    if mesh is not None:
+        return capture, load_mesh(mesh)
+    if init is None and xml_mesh is not None:
+        return capture, xml_mesh
+    if init is None:
+        raise InputError("no initial mesh: give --mesh PATH, a scene XML with a mesh, or --init")
+    from .init import initial_mesh
+
+    return capture, initial_mesh(capture, method=init, gaussians_path=gaussians, depth_dir=depth)
+
+
+def _check_outputs_do_not_clobber(out_dir: Path, inputs: list[Path]) -> None:
+    outs = {out_dir / n for n in ("refined.ply", "stats.json", "config.toml", "checkpoint.npz")}
+    for p in inputs:
+        if p is not None and Path(p).resolve() in {o.resolve() for o in outs}:
+            raise InputError(f"{p}: output folder {out_dir} would overwrite this input file")
+
+
+def refine_to_folder(
+    capture,
+    mesh: Mesh,
+    out_dir: str | Path,
+    cfg: RefineConfig | None = None,
+    gt: Mesh | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    inputs: list[Path] | None = None,
+) -> dict:
+    """Refine ``mesh`` against ``capture`` and write the results into ``out_dir``.
+
+    Returns:
+        The summary dict also stored under ``"summary"`` in ``stats.json``.
+    """
+    cfg = cfg or RefineConfig()
+    out = Path(out_dir)
+    _check_outputs_do_not_clobber(out, list(inputs or []))
+    out.mkdir(parents=True, exist_ok=True)
+    config_mod.save(cfg, out / "config.toml")
+    renderer = MeshRenderer([v.camera for v in capture.views], cfg.render)
+    result = refine(
+        capture, mesh, cfg, out_dir=out, resume=resume, progress=progress, renderer=renderer
+    )
+    refined = result.mesh.with_attrs(["color"])
+    save_mesh(out / "refined.ply", refined)
+
+    test_ids = list(capture.test_ids) or list(capture.train_ids)[:3]
+    m_init, r_init = render_metrics(renderer, capture, result.initial, test_ids)
+    m_ref, r_ref = render_metrics(renderer, capture, refined, test_ids)
+    summary = {
+        "vertices_init": result.initial.V,
+        "faces_init": result.initial.F,
+        "vertices": refined.V,
+        "faces": refined.F,
+        "psnr_init": m_init["psnr"],
+        "psnr_refined": m_ref["psnr"],
+        "ssim_init": m_init["ssim"],
+        "ssim_refined": m_ref["ssim"],
+        "seconds": result.stats["seconds"]["total"],
+        "seconds_split": result.stats["seconds"],
+        "test_views": test_ids,
+    }
+    if "psnr_masked" in m_init:
+        summary.update(
+            psnr_masked_init=m_init["psnr_masked"],
+            psnr_masked_refined=m_ref["psnr_masked"],
+            ssim_masked_init=m_init["ssim_masked"],
+            ssim_masked_refined=m_ref["ssim_masked"],
+        )
+    if gt is not None:
+        c0 = chamfer(result.initial, gt)
+        c1 = chamfer(refined, gt)
+        summary.update(
+            cd_init=c0["mean"], cd_refined=c1["mean"], chamfer_init=c0, chamfer_refined=c1
+        )
+    stats = dict(result.stats)
+    stats["summary"] = summary
+    write_text_atomic(out / "stats.json", json.dumps(_jsonable(stats), indent=1))
+    show = test_ids[:3]
+    before_after_png(
+        out / "before_after.png",
+        [capture.views[i].image for i in show],
+        [r_init[i] for i in show],
+        [r_ref[i] for i in show],
+    )
+    loss_plot_png(out / "loss.png", result.stats)
+    return summary
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
