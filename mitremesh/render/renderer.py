@@ -1,0 +1,211 @@
+"""``MeshRenderer``: numpy in, numpy out differentiable rendering of vertex-coloured meshes.
+
+    r = MeshRenderer(cameras, RenderConfig())
+    r.set_mesh(positions, faces, colors)          # (V,3), (F,3), (V,3); any size, in place
+    out = r.render(0)                             # {"rgb","depth","normal","alpha"}
+    r.backward(0, {"rgb": dL_drgb})               # image-space gradients of that render
+    dV, dC = r.gradients()                        # (V,3), (V,3)
+
+Several views can be rendered and differentiated per ``set_mesh`` (one BVH build). The
+images are pixel averages over the samples: ``rgb`` = alpha*colour + (1-alpha)*background,
+and ``depth``/``normal`` are premultiplied by coverage (0 where nothing is hit).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from .. import backend
+from ..config import RenderConfig
+from ..io.camera import Camera
+from . import integrator as _integrator
+from .scene import MeshScene
+from .sensors import sensor_dict
+
+log = logging.getLogger(__name__)
+
+#: channel name -> indices into integrator.CHANNELS
+CHANNEL_SLICES = {"rgb": [0, 1, 2], "alpha": [3], "depth": [4], "normal": [5, 6, 7]}
+ALL_CHANNELS = ("rgb", "depth", "normal", "alpha")
+# OpenCV camera axes from Mitsuba's sensor frame (x left, y up, z forward).
+_MI_TO_CV = np.array([-1.0, -1.0, 1.0])
+
+
+class MeshRenderer:
+    """Differentiable renderer of one vertex-coloured mesh seen by a fixed camera list.
+
+    Args:
+        cameras: the views (index = ``view`` argument of the methods).
+        cfg: RenderConfig (spp, spp_silhouette, background, capacity_growth, variant,
+            normal_space).
+    """
+
+    def __init__(self, cameras: list[Camera], cfg: RenderConfig | None = None):
+        cfg = cfg or RenderConfig()
+        if not cameras:
+            raise ValueError("MeshRenderer: expected at least one camera")
+        for i, c in enumerate(cameras):
+            if not isinstance(c, Camera):
+                raise ValueError(f"MeshRenderer: cameras[{i}] is {type(c).__name__}, not Camera")
+        if cfg.spp < 1 or cfg.spp_silhouette < 0:
+            raise ValueError("RenderConfig: spp must be >= 1 and spp_silhouette >= 0")
+        if getattr(cfg, "normal_space", "world") not in ("world", "camera"):
+            raise ValueError("RenderConfig.normal_space: expected 'world' or 'camera'")
+        self.cfg = cfg
+        self.cameras = list(cameras)
+        self.mi = mi = backend.ensure(cfg.variant)
+        self._scene = MeshScene(cfg.capacity_growth, cfg.variant)
+        self._sensors = [mi.load_dict(sensor_dict(c, spp=cfg.spp)) for c in self.cameras]
+        self.integrator = mi.load_dict(
+            {
+                "type": "vcolor_projective",
+                "background": [float(b) for b in cfg.background],
+                "normal_space": "camera"
+                if getattr(cfg, "normal_space", "world") == "camera"
+                else "world",
+            }
+        )
+        if not isinstance(self.integrator, _integrator.integrator_class()):
+            raise backend.BackendError("vcolor_projective did not load as our integrator")
+        self._last: dict[int, tuple[int, int]] = {}
+
+    # ------------------------------------------------------------------ mesh state
+    @property
+    def scene(self) -> MeshScene:
+        return self._scene
+
+    @property
+    def n_vertices(self) -> int:
+        return self._scene.n_vertices
+
+    def set_mesh(
+        self,
+        positions: np.ndarray,
+        faces: np.ndarray,
+        colors: np.ndarray | None = None,
+        requires_grad: bool = True,
+    ) -> None:
+        """Replace the mesh in place (sizes may change; rebuilds the BVH once).
+
+        Args:
+            positions: (V, 3); faces: (F, 3) int; colors: (V, 3) in [0, 1] (None = grey).
+            requires_grad: False for primal-only use (pseudo-GT renders, visibility).
+        """
+        self._scene.update(positions, faces, colors, requires_grad=requires_grad)
+        self._last.clear()
+
+    def set_colors(self, colors: np.ndarray) -> None:
+        """Replace only the colours (no BVH rebuild)."""
+        self._scene.update_colors(colors)
+
+    def _view(self, view: int) -> int:
+        if not 0 <= int(view) < len(self.cameras):
+            raise ValueError(f"view {view} out of range [0, {len(self.cameras)})")
+        if self._scene.scene is None:
+            raise RuntimeError("MeshRenderer: call set_mesh() before rendering")
+        return int(view)
+
+    # ------------------------------------------------------------------ rendering
+    def render(
+        self,
+        view: int,
+        channels: tuple[str, ...] = ALL_CHANNELS,
+        spp: int | None = None,
+        seed: int = 0,
+    ) -> dict[str, np.ndarray]:
+        """Render one view.
+
+        Returns:
+            {"rgb": (H,W,3), "depth": (H,W), "normal": (H,W,3), "alpha": (H,W)} float32,
+            restricted to ``channels``. Depth is camera-space z; normals are world-space
+            (or OpenCV camera axes with ``normal_space="camera"``).
+        """
+        import drjit as dr
+
+        v = self._view(view)
+        for c in channels:
+            if c not in CHANNEL_SLICES:
+                raise ValueError(f"unknown channel {c!r}; expected some of {ALL_CHANNELS}")
+        spp = int(spp or self.cfg.spp)
+        cam = self.cameras[v]
+        imgs = self.integrator.render_channels(
+            self._scene.scene, self._sensors[v], seed=int(seed), spp=spp
+        )
+        wanted = sorted({i for c in channels for i in CHANNEL_SLICES[c]})
+        dr.eval([imgs[i] for i in wanted])  # sync
+        flat = {i: imgs[i].numpy() for i in wanted}
+        out = {}
+        for c in channels:
+            arr = np.stack([flat[i] for i in CHANNEL_SLICES[c]], axis=-1)
+            arr = arr.reshape(cam.height, cam.width, -1)
+            if c == "normal" and self.integrator.normal_space == "camera":
+                arr = arr * _MI_TO_CV.astype(np.float32)
+            out[c] = arr[..., 0] if arr.shape[-1] == 1 else arr
+        self._last[v] = (int(seed), spp)
+        return out
+
+    def backward(self, view: int, grads: dict[str, np.ndarray], seed: int = 0) -> None:
+        """Accumulate dL/dpositions and dL/dcolors for image gradients of one view.
+
+        Args:
+            view: the view of the last ``render`` whose samples are replayed (its seed
+                and spp), so the gradient belongs to exactly that image.
+            grads: {channel: dL/dimage} with the shapes ``render`` returns.
+            seed: extra seed of the silhouette samples (decorrelates repeated calls).
+        """
+        import drjit as dr
+
+        mi = self.mi
+        v = self._view(view)
+        if not self._scene.requires_grad:
+            raise RuntimeError("MeshRenderer.backward(): set_mesh(..., requires_grad=False)")
+        cam = self.cameras[v]
+        h, w = cam.height, cam.width
+        rseed, spp = self._last.get(v, (0, self.cfg.spp))
+        per_channel: list = [None] * _integrator.NUM_CHANNELS
+        for name, g in grads.items():
+            if name not in CHANNEL_SLICES:
+                raise ValueError(f"unknown channel {name!r}; expected some of {ALL_CHANNELS}")
+            idx = CHANNEL_SLICES[name]
+            g = np.asarray(g, dtype=np.float32)
+            want = (h, w) if len(idx) == 1 else (h, w, len(idx))
+            if g.shape != want:
+                raise ValueError(f"grads[{name!r}]: expected shape {want}, got {g.shape}")
+            g = g.reshape(h, w, len(idx))
+            if name == "normal" and self.integrator.normal_space == "camera":
+                g = g * _MI_TO_CV.astype(np.float32)
+            for k, i in enumerate(idx):
+                per_channel[i] = mi.Float(np.ascontiguousarray(g[..., k]).ravel())
+        sil_seed = (rseed * 1_000_003 + int(seed)) & 0xFFFFFFFF
+        self.integrator.backward_channels(
+            self._scene.scene,
+            self._sensors[v],
+            per_channel,
+            seed=rseed,
+            spp=spp,
+            spp_sil=int(self.cfg.spp_silhouette),
+            sil_seed=sil_seed,
+        )
+        dr.eval()
+
+    def gradients(self, reset: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(V, 3) dL/dpositions and (V, 3) dL/dcolors accumulated since the last reset."""
+        return self._scene.gradients(reset=reset)
+
+    # ------------------------------------------------------------------ visibility
+    def triangle_ids(self, view: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel face index ((H,W) int64, -1 = background) and barycentrics (H,W,2)
+        (weights of the face's 2nd and 3rd vertex) of the ray through each pixel centre."""
+        from .visibility import triangle_ids
+
+        v = self._view(view)
+        return triangle_ids(self._scene.scene, self._sensors[v], self.cameras[v])
+
+    def visibility(self, view: int) -> np.ndarray:
+        """(V,) bool: vertex in the image, in front of the camera and not occluded."""
+        from .visibility import vertex_visibility
+
+        v = self._view(view)
+        return vertex_visibility(self._scene, self.cameras[v])

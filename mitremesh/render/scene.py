@@ -1,0 +1,232 @@
+"""Scene assembly from numpy mesh arrays, padded to capacity buckets (render layer).
+
+Mitsuba compiles new kernels whenever the vertex or face count of a mesh changes. The mesh
+buffers are therefore padded to capacities from a fixed geometric sequence: padding
+vertices sit on the first real vertex (the bounding box is unchanged) and are referenced
+by no real face; padding faces are degenerate triangles on the last padding vertex, which
+no ray can hit and which have no silhouette length. Updates go through ``mi.traverse`` and
+``params.update()`` with the key strings of :mod:`mitremesh.backend.keys`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from .. import backend
+from ..backend import keys
+
+log = logging.getLogger(__name__)
+
+SHAPE_ID = "mesh"
+MIN_CAPACITY = 1024
+ALIGN = 256
+
+
+def bucket_index(n: int, growth: float, minimum: int = MIN_CAPACITY) -> int:
+    """Index k of the smallest capacity ``bucket_capacity(k) >= n``."""
+    if growth <= 1.0:
+        raise ValueError(f"capacity growth must be > 1, got {growth}")
+    k = max(0, math.ceil(math.log(max(n, 1) / minimum) / math.log(growth) - 1e-9))
+    while bucket_capacity(k, growth, minimum) < n:
+        k += 1
+    while k > 0 and bucket_capacity(k - 1, growth, minimum) >= n:
+        k -= 1
+    return k
+
+
+def bucket_capacity(k: int, growth: float, minimum: int = MIN_CAPACITY) -> int:
+    """Capacity of bucket k: ``minimum * growth**k`` rounded up to a multiple of 256."""
+    return int(math.ceil(minimum * growth**k / ALIGN) * ALIGN)
+
+
+def choose_capacity(n: int, current: int | None, growth: float) -> int:
+    """Capacity for ``n`` elements; keeps ``current`` if it fits and is at most one bucket
+    too large (hysteresis: sizes oscillating around a bucket border do not switch)."""
+    k = bucket_index(n, growth)
+    if current is not None and current >= n:
+        if current <= bucket_capacity(k + 1, growth):
+            return current
+    return bucket_capacity(k, growth)
+
+
+def pad_mesh(
+    positions: np.ndarray,
+    faces: np.ndarray,
+    colors: np.ndarray,
+    vertex_capacity: int,
+    face_capacity: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flat float32/uint32 buffers of the padded mesh.
+
+    Args:
+        positions: (V, 3); faces: (F, 3); colors: (V, 3).
+        vertex_capacity: > V (one padding vertex at least, the sink of padding faces).
+        face_capacity: >= F.
+
+    Returns:
+        (Vc*3,) float32 positions, (Fc*3,) uint32 faces, (Vc*3,) float32 colours.
+    """
+    n_v, n_f = len(positions), len(faces)
+    if vertex_capacity <= n_v or face_capacity < n_f:
+        raise ValueError(
+            f"capacities ({vertex_capacity}, {face_capacity}) too small for V={n_v}, F={n_f}"
+        )
+    pos = np.empty((vertex_capacity, 3), np.float32)
+    pos[:n_v] = positions
+    pos[n_v:] = positions[0] if n_v else 0.0
+    col = np.zeros((vertex_capacity, 3), np.float32)
+    col[:n_v] = colors
+    fac = np.full((face_capacity, 3), vertex_capacity - 1, np.uint32)
+    fac[:n_f] = faces
+    return pos.ravel(), fac.ravel(), col.ravel()
+
+
+def check_mesh_arrays(
+    positions: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate and normalize (V,3) positions, (F,3) faces, (V,3) colours (default grey)."""
+    positions = np.asarray(positions, dtype=np.float64)
+    faces = np.asarray(faces)
+    if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
+        raise ValueError(f"positions: expected a (V, 3) array with V > 0, got {positions.shape}")
+    if not np.isfinite(positions).all():
+        raise ValueError("positions: contains NaN or infinite values")
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise ValueError(f"faces: expected an (F, 3) integer array with F > 0, got {faces.shape}")
+    if not np.issubdtype(faces.dtype, np.integer):
+        raise ValueError(f"faces: expected integer indices, got dtype {faces.dtype}")
+    if faces.min() < 0 or faces.max() >= len(positions):
+        raise ValueError(
+            f"faces: indices must lie in [0, {len(positions)}), got [{faces.min()}, {faces.max()}]"
+        )
+    if colors is None:
+        colors = np.full_like(positions, 0.5)
+    colors = np.asarray(colors, dtype=np.float64)
+    if colors.shape != positions.shape:
+        raise ValueError(f"colors: expected shape {positions.shape}, got {colors.shape}")
+    return positions, faces.astype(np.int64), colors
+
+
+class MeshScene:
+    """A Mitsuba scene holding one vertex-coloured mesh that can change size in place.
+
+    Args:
+        growth: capacity bucket growth factor (RenderConfig.capacity_growth).
+        variant: Mitsuba variant (None = default, see ``backend.ensure``).
+        bsdf: optional ``mi.load_dict`` description of the mesh BSDF; the default is
+            ``diffuse`` with a ``mesh_attribute`` reflectance named ``vertex_color``.
+
+    Attributes:
+        scene: the ``mi.Scene``; params: its ``mi.SceneParameters``.
+        n_vertices, n_faces: real sizes; vertex_capacity, face_capacity: buffer sizes.
+    """
+
+    def __init__(self, growth: float = 1.25, variant: str | None = None, bsdf: dict | None = None):
+        self.mi = backend.ensure(variant)
+        self.growth = float(growth)
+        self.bsdf = bsdf or {
+            "type": "diffuse",
+            "reflectance": {"type": "mesh_attribute", "name": keys.VERTEX_COLOR},
+        }
+        self.scene = None
+        self.params = None
+        self.n_vertices = 0
+        self.n_faces = 0
+        self.vertex_capacity = 0
+        self.face_capacity = 0
+        self.requires_grad = False
+        self._k_pos = keys.shape_key(SHAPE_ID, keys.VERTEX_POSITIONS)
+        self._k_faces = keys.shape_key(SHAPE_ID, keys.FACES)
+        self._k_color = keys.attribute_key(SHAPE_ID, keys.VERTEX_COLOR)
+
+    def _build(self, vertex_capacity: int, face_capacity: int) -> None:
+        mi = self.mi
+        props = mi.Properties()
+        props["bsdf"] = mi.load_dict(self.bsdf)
+        mesh = mi.Mesh(SHAPE_ID, vertex_capacity, face_capacity, props, has_vertex_normals=True)
+        mesh.add_attribute(keys.VERTEX_COLOR, 3, [0.0] * (3 * vertex_capacity))
+        self.scene = mi.load_dict({"type": "scene", SHAPE_ID: mesh})
+        self.params = mi.traverse(self.scene)
+        self.params.keep([self._k_pos, self._k_faces, self._k_color])
+
+    def update(
+        self,
+        positions: np.ndarray,
+        faces: np.ndarray,
+        colors: np.ndarray | None = None,
+        requires_grad: bool = True,
+    ) -> None:
+        """Replace the mesh (any V, F); rebuilds the BVH.
+
+        Args:
+            positions: (V, 3) float; faces: (F, 3) int; colors: (V, 3) in [0, 1] or None.
+            requires_grad: enable gradients on positions and colours (also makes Mitsuba
+                prepare the silhouette data structures).
+        """
+        import drjit as dr
+
+        mi = self.mi
+        positions, faces, colors = check_mesh_arrays(positions, faces, colors)
+        n_v, n_f = len(positions), len(faces)
+        vcap = choose_capacity(n_v + 1, self.vertex_capacity or None, self.growth)
+        fcap = choose_capacity(n_f, self.face_capacity or None, self.growth)
+        if self.scene is None:
+            self._build(vcap, fcap)
+        if (vcap, fcap) != (self.vertex_capacity, self.face_capacity):
+            log.debug("mesh capacity -> %d vertices, %d faces", vcap, fcap)
+        pos, fac, col = pad_mesh(positions, faces, colors, vcap, fcap)
+        p = self.params
+        p[self._k_pos] = mi.Float(pos)
+        p[self._k_faces] = mi.UInt32(fac)
+        p[self._k_color] = mi.Float(col)
+        if requires_grad:
+            dr.enable_grad(p[self._k_pos])
+            dr.enable_grad(p[self._k_color])
+        p.update()
+        self.n_vertices, self.n_faces = n_v, n_f
+        self.vertex_capacity, self.face_capacity = vcap, fcap
+        self.requires_grad = requires_grad
+
+    def update_colors(self, colors: np.ndarray) -> None:
+        """Replace only the vertex colours (same V; no BVH rebuild)."""
+        import drjit as dr
+
+        colors = np.asarray(colors, dtype=np.float64)
+        if colors.shape != (self.n_vertices, 3):
+            raise ValueError(f"colors: expected shape ({self.n_vertices}, 3), got {colors.shape}")
+        col = np.zeros((self.vertex_capacity, 3), np.float32)
+        col[: self.n_vertices] = colors
+        self.params[self._k_color] = self.mi.Float(col.ravel())
+        if self.requires_grad:
+            dr.enable_grad(self.params[self._k_color])
+        self.params.update()
+
+    @property
+    def positions_var(self):
+        """The (Vc*3,) Dr.Jit buffer of vertex positions (AD leaf when requires_grad)."""
+        return self.params[self._k_pos]
+
+    @property
+    def colors_var(self):
+        """The (Vc*3,) Dr.Jit buffer of vertex colours (AD leaf when requires_grad)."""
+        return self.params[self._k_color]
+
+    def gradients(self, reset: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Accumulated (V, 3) dL/dpositions and (V, 3) dL/dcolors as float64 numpy."""
+        import drjit as dr
+
+        if self.scene is None:
+            raise RuntimeError("MeshScene.gradients(): no mesh was set")
+        out = []
+        for var in (self.positions_var, self.colors_var):
+            if dr.grad_enabled(var):
+                g = dr.grad(var).numpy().reshape(-1, 3)[: self.n_vertices].astype(np.float64)
+                if reset:
+                    dr.clear_grad(var)
+            else:
+                g = np.zeros((self.n_vertices, 3))
+            out.append(g)
+        return out[0], out[1]

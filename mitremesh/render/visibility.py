@@ -1,0 +1,85 @@
+"""Primal visibility queries for other layers (TELC back-projection, masks): per-pixel
+triangle ids and barycentrics, per-vertex visibility per view. numpy out.
+
+Queries are padded to the scene's vertex capacity so that they compile no new kernels
+when the mesh size changes within a capacity bucket.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..io.camera import Camera
+from .scene import MeshScene
+
+#: Occlusion rays stop this fraction of the camera-vertex distance before the vertex, so
+#: that the vertex's own incident faces do not count as occluders.
+VISIBILITY_EPS = 1e-3
+
+
+def triangle_ids(scene, sensor, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Face hit by the ray through each pixel centre.
+
+    Args:
+        scene: ``mi.Scene`` (its first shape is the mesh whose faces are indexed).
+        sensor: the ``mi.Sensor`` of ``camera``.
+
+    Returns:
+        ids: (H, W) int64 face index, -1 where nothing is hit;
+        bary: (H, W, 2) float32 barycentric weights of the face's 2nd and 3rd vertex
+        (the 1st has 1 - sum), 0 where nothing is hit.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    h, w = camera.height, camera.width
+    with dr.suspend_grad():
+        idx = dr.arange(mi.UInt32, h * w)
+        y = idx // w
+        x = idx - y * w
+        uv = mi.Point2f((mi.Float(x) + 0.5) / w, (mi.Float(y) + 0.5) / h)
+        ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5))
+        pi = scene.ray_intersect_preliminary(ray, coherent=True)
+        valid = pi.is_valid()
+        prim = dr.select(valid, mi.Int32(pi.prim_index), -1)
+        b1 = dr.select(valid, pi.prim_uv.x, 0.0)
+        b2 = dr.select(valid, pi.prim_uv.y, 0.0)
+        dr.eval(prim, b1, b2)  # sync
+    ids = prim.numpy().astype(np.int64).reshape(h, w)
+    bary = np.stack([b1.numpy(), b2.numpy()], axis=-1).reshape(h, w, 2)
+    return ids, bary
+
+
+def vertex_visibility(mesh: MeshScene, camera: Camera, eps: float = VISIBILITY_EPS) -> np.ndarray:
+    """(V,) bool: the vertex projects into the image, lies in front of the camera (beyond
+    ``near``) and the segment from the camera centre to it is not blocked by the mesh."""
+    import drjit as dr
+    import mitsuba as mi
+
+    n_v = mesh.n_vertices
+    with dr.suspend_grad():
+        pos = dr.detach(mesh.positions_var).numpy().reshape(-1, 3)  # (Vc, 3) float32
+    uv, z = camera.project(pos.astype(np.float64))
+    inside = (
+        (z > camera.near)
+        & (uv[:, 0] >= 0)
+        & (uv[:, 0] < camera.width)
+        & (uv[:, 1] >= 0)
+        & (uv[:, 1] < camera.height)
+    )
+    inside[n_v:] = False
+    o = camera.center
+    d = pos - o
+    dist = np.linalg.norm(d, axis=1)
+    dist = np.where(dist > 0, dist, 1.0)
+    d = d / dist[:, None]
+    with dr.suspend_grad():
+        ray = mi.Ray3f(
+            mi.Point3f(*[mi.Float(np.full(len(pos), o[k], np.float32)) for k in range(3)]),
+            mi.Vector3f(*[mi.Float(d[:, k].astype(np.float32)) for k in range(3)]),
+        )
+        ray.maxt = mi.Float((dist * (1.0 - eps)).astype(np.float32))
+        active = mi.Bool(inside)
+        blocked = mesh.scene.ray_test(ray, active)
+        dr.eval(blocked)  # sync
+    return (inside & ~blocked.numpy())[:n_v]
