@@ -1,0 +1,326 @@
+"""Captures: calibrated photos (+ masks) of one object, in any supported layout (layer 3).
+
+:func:`load_capture` detects the layout of a folder and returns a :class:`Capture` whose
+views hold image, mask and :class:`~mitremesh.io.camera.Camera`:
+
+=========================================================  ==========================
+folder content                                             format
+=========================================================  ==========================
+``transforms.json`` or ``transforms_train.json`` (+test)   ``nerf`` (alpha = mask)
+``sparse/0/cameras.txt`` or ``cameras.txt`` + images.txt   ``colmap`` (``images/``)
+``cameras*.npz`` (``world_mat_i``/``scale_mat_i``)         ``dtu`` (NeuS layout)
+a ``.xml`` file                                            ``mitsuba`` scene
+=========================================================  ==========================
+
+Masks: NeRF alpha channels; COLMAP ``masks/<image name>[.png]``; DTU ``mask/`` folder or
+``mask_<i>.png`` files next to the images; Mitsuba see :mod:`mitremesh.render.scene_xml`.
+Every camera must have its image and, for DTU, every image its camera: a mismatch is an
+:class:`InputError` unless ``skip_missing`` drops the cameras that have no image.
+
+Split: a NeRF ``transforms_test.json`` or top-level ``"held_out"`` list gives ``test_ids``;
+otherwise every 8th view (index % 8 == 0) is a test view, as in 3DGS.
+
+Pixels are made square on load when ``fx != fy`` (DTU): the rows are resampled about the
+principal point so that ``fy == fx`` (Mitsuba's sensor has square pixels), and the camera
+is updated to match; ``meta["row_scale"]`` records the factor per view.
+
+Mitsuba scenes are read by the render layer, which needs Mitsuba: for an ``.xml`` path this
+module imports :mod:`mitremesh.render.scene_xml`, which registers its indexer here (the one
+deliberate late binding upward; nothing is imported for the other formats).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import cameras as camfmt
+from . import colmap
+from .camera import Camera
+from .images import IMAGE_SUFFIXES, image_size, read_image, read_mask, resample_rows, resize_image
+
+log = logging.getLogger(__name__)
+
+FORMATS = ("nerf", "colmap", "dtu", "mitsuba")
+_INDEXERS: dict[str, Callable[..., CaptureIndex]] = {}
+
+
+@dataclass
+class View:
+    """One photo: ``image`` (H, W, 3) float32 linear-as-stored, ``mask`` (H, W) bool or None."""
+
+    name: str
+    camera: Camera
+    image: np.ndarray
+    mask: np.ndarray | None = None
+
+
+@dataclass
+class Capture:
+    """Views plus the train/test split; ``meta["format"]`` names the source layout."""
+
+    views: list[View]
+    train_ids: list[int]
+    test_ids: list[int]
+    root: Path
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def cameras(self) -> list[Camera]:
+        return [v.camera for v in self.views]
+
+    @property
+    def train_views(self) -> list[View]:
+        return [self.views[i] for i in self.train_ids]
+
+    @property
+    def test_views(self) -> list[View]:
+        return [self.views[i] for i in self.test_ids]
+
+
+@dataclass
+class CaptureIndex:
+    """The files of a capture, checked but not loaded (what :func:`load_capture` reads)."""
+
+    format: str
+    root: Path
+    cameras: list[Camera]
+    image_paths: list[Path]
+    mask_paths: list[Path | None]
+    test_ids: list[int] | None = None
+    meta: dict = field(default_factory=dict)
+
+
+def register_indexer(fmt: str, fn: Callable[..., CaptureIndex]) -> None:
+    """Register ``fn(path, skip_missing) -> CaptureIndex`` for a format (used by scene_xml)."""
+    _INDEXERS[fmt] = fn
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """The capture format of a folder or file (see the module table)."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(2, "capture not found", str(p))
+    if p.is_file():
+        kind = {".xml": "mitsuba", ".json": "nerf", ".npz": "dtu"}.get(p.suffix.lower())
+        if kind:
+            return kind
+        raise InputError(f"{p}: not a capture file (expected a .xml scene, .json or .npz)")
+    if (p / "transforms.json").is_file() or (p / "transforms_train.json").is_file():
+        return "nerf"
+    for d in (p / "sparse" / "0", p / "sparse", p):
+        if (d / "cameras.txt").is_file() or (d / "cameras.bin").is_file():
+            return "colmap"
+    if sorted(p.glob("cameras*.npz")):
+        return "dtu"
+    raise InputError(
+        f"{p}: no capture found: expected transforms.json or transforms_train.json (NeRF), "
+        "sparse/0/cameras.txt or cameras.txt + images.txt (COLMAP), cameras*.npz (DTU/NeuS), "
+        "or a Mitsuba scene .xml file"
+    )
+
+
+def drop_missing(idx: CaptureIndex, where: str, skip_missing: bool) -> CaptureIndex:
+    have = [p.is_file() for p in idx.image_paths]
+    if all(have):
+        return idx
+    missing = [p for p, h in zip(idx.image_paths, have) if not h]
+    msg = f"{where}: {len(missing)} of {len(have)} cameras have no image file (first: {missing[0]})"
+    if not skip_missing:
+        raise InputError(msg + "; image count does not match the cameras")
+    keep = [i for i, h in enumerate(have) if h]
+    if not keep:
+        raise InputError(f"{where}: none of the {len(have)} cameras has an image file")
+    log.info("%s; skipping them", msg)
+    new_id = {old: new for new, old in enumerate(keep)}
+    test = None if idx.test_ids is None else [new_id[i] for i in idx.test_ids if i in new_id]
+    return replace(
+        idx,
+        cameras=[idx.cameras[i] for i in keep],
+        image_paths=[idx.image_paths[i] for i in keep],
+        mask_paths=[idx.mask_paths[i] for i in keep],
+        test_ids=test,
+        meta={**idx.meta, "kept_views": keep},
+    )
+
+
+def _index_nerf(path: Path, skip_missing: bool) -> CaptureIndex:
+    cs = camfmt.load_nerf(path)
+    root = path if path.is_dir() else path.parent
+    idx = CaptureIndex(
+        "nerf", root, cs.cameras, cs.image_paths, [None] * len(cs.cameras), cs.test_ids, cs.meta
+    )
+    return drop_missing(idx, cs.meta["source"][0], skip_missing)
+
+
+def _index_colmap(path: Path, skip_missing: bool) -> CaptureIndex:
+    cs = colmap.load_colmap(path)
+    masks = []
+    for name in cs.meta["names"]:
+        m = path / "masks" / name
+        m = m if m.is_file() else m.with_name(m.name + ".png")
+        masks.append(m if m.is_file() else None)
+    idx = CaptureIndex("colmap", path, cs.cameras, cs.image_paths, masks, None, cs.meta)
+    return drop_missing(idx, str(colmap.colmap_dir(path) / "images.txt"), skip_missing)
+
+
+def _number(p: Path) -> int | None:
+    m = re.findall(r"\d+", p.stem)
+    return int(m[-1]) if m else None
+
+
+def _match(files: list[Path], avail: list[int]) -> dict[int, Path] | None:
+    """Camera index -> file, by order (equal counts) or by the last number in each name."""
+    if len(files) == len(avail):
+        return dict(zip(avail, files))
+    nums = [_number(f) for f in files]
+    if None in nums or len(set(nums)) != len(nums) or not set(nums) <= set(avail):
+        return None
+    return dict(zip(nums, files))
+
+
+def _index_dtu(path: Path, skip_missing: bool) -> CaptureIndex:
+    if path.is_file():
+        npz, root = path, path.parent
+    else:
+        cands = sorted(path.glob("cameras*.npz"))
+        pref = [c for c in cands if c.name == "cameras_sphere.npz"]
+        npz, root = (pref or cands)[0], path
+    img_dir = next((root / d for d in ("image", "images", "rgb") if (root / d).is_dir()), root)
+    mask_dir = next((root / d for d in ("mask", "masks") if (root / d).is_dir()), root)
+
+    def listing(d: Path, masks: bool) -> list[Path]:
+        files = [f for f in d.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()]
+        if d == root:  # images and mask_*.png side by side
+            files = [f for f in files if f.name.lower().startswith("mask") == masks]
+        return sorted(files)
+
+    images = listing(img_dir, masks=False)
+    if not images:
+        raise InputError(f"{img_dir}: no images for the DTU cameras in {npz.name}")
+    try:
+        avail = camfmt.dtu_indices(list(np.load(npz).keys()))
+    except Exception as e:
+        raise InputError(f"{npz}: not a readable .npz file ({e})") from e
+    if len(images) != len(avail) and not skip_missing:
+        raise InputError(
+            f"{npz}: {len(avail)} cameras but {len(images)} images in {img_dir}; "
+            "image count does not match the cameras"
+        )
+    img_of = _match(images, avail)
+    if img_of is None:
+        raise InputError(
+            f"{npz}: cannot match {len(images)} images in {img_dir} to {len(avail)} cameras "
+            "(names need the camera number, e.g. 000012.png)"
+        )
+    views = sorted(img_of)
+    if len(views) < len(avail):
+        log.info(
+            "%s: %d of %d cameras have no image; skipping them",
+            npz,
+            len(avail) - len(views),
+            len(avail),
+        )
+    masks = listing(mask_dir, masks=True)
+    if len(masks) == len(views):
+        mask_of = dict(zip(views, masks))
+    else:
+        mask_of = (_match(masks, avail) or {}) if masks else {}
+    w, h = image_size(images[0])
+    cs = camfmt.load_dtu(npz, w, h, indices=views)
+    cams = [replace(c, name=img_of[i].stem) for c, i in zip(cs.cameras, views)]
+    mask_paths = [mask_of.get(i) for i in views]
+    return CaptureIndex("dtu", root, cams, [img_of[i] for i in views], mask_paths, None, cs.meta)
+
+
+def index_capture(path: str | os.PathLike, skip_missing: bool = False) -> CaptureIndex:
+    """Detect the format of ``path`` and list its cameras, images and masks (no pixels)."""
+    path = Path(path)
+    fmt = detect_format(path)
+    if fmt == "mitsuba" and fmt not in _INDEXERS:
+        importlib.import_module("mitremesh.render.scene_xml")  # registers the indexer
+    fn = {"nerf": _index_nerf, "colmap": _index_colmap, "dtu": _index_dtu}.get(fmt) or _INDEXERS[
+        fmt
+    ]
+    idx = fn(path, skip_missing)
+    idx.meta = {**idx.meta, "format": fmt}
+    return idx
+
+
+def default_split(n: int, every: int = 8) -> tuple[list[int], list[int]]:
+    """(train_ids, test_ids): every ``every``-th view is a test view (none when n < 2)."""
+    if n < 2:
+        return list(range(n)), []
+    test = list(range(0, n, every))
+    return [i for i in range(n) if i % every], test
+
+
+def square_pixels(cam: Camera, image: np.ndarray, mask: np.ndarray | None, tol: float = 0.01):
+    """Resample rows so that ``fy == fx``; returns (camera, image, mask, row_scale).
+
+    ``row_scale = fy / fx`` input rows per output row about ``cy``; nothing is done (scale
+    1.0) when the largest vertical error it would fix is below ``tol`` pixels.
+    """
+    scale = cam.fy / cam.fx
+    if abs(scale - 1.0) * 0.5 * cam.height / scale <= tol:
+        return cam, image, mask, 1.0
+    image = resample_rows(image, scale, cam.cy)
+    if mask is not None:
+        mask = resample_rows(mask.astype(np.float32), scale, cam.cy) > 0.5
+    return replace(cam, fy=cam.fx), image, mask, scale
+
+
+def load_capture(
+    path: str | os.PathLike,
+    downscale: float = 1,
+    skip_missing: bool = False,
+    square: bool = True,
+) -> Capture:
+    """Load every view of a capture (see the module doc for layouts and rules).
+
+    Args:
+        path: capture folder, a transforms ``.json``, a cameras ``.npz`` or a scene ``.xml``.
+        downscale: divide image sizes by this factor (area averaging; cameras follow).
+        skip_missing: drop cameras without an image file instead of raising.
+        square: make pixels square when ``fx != fy`` (see :func:`square_pixels`).
+    """
+    if not (isinstance(downscale, int | float) and downscale >= 1):
+        raise InputError(f"downscale must be a number >= 1, got {downscale!r}")
+    idx = index_capture(path, skip_missing=skip_missing)
+    views, row_scale = [], {}
+    for cam, ip, mp in zip(idx.cameras, idx.image_paths, idx.mask_paths):
+        if image_size(ip) != (cam.width, cam.height):
+            raise InputError(
+                f"{ip}: image is {'x'.join(map(str, image_size(ip)))} but its camera says "
+                f"{cam.width}x{cam.height}"
+            )
+        image, mask = read_image(ip)
+        if mp is not None:
+            mask = read_mask(mp)
+            if mask.shape != image.shape[:2]:
+                raise InputError(f"{mp}: mask is {mask.shape[::-1]}, image {image.shape[1::-1]}")
+        if downscale != 1:
+            cam = cam.scaled(1.0 / float(downscale))
+            image = resize_image(image, cam.width, cam.height)
+            if mask is not None:
+                mask = resize_image(mask.astype(np.float32), cam.width, cam.height) > 0.5
+        if square:
+            cam, image, mask, s = square_pixels(cam, image, mask)
+            if s != 1.0:
+                row_scale[cam.name] = s
+        views.append(View(cam.name, cam, np.ascontiguousarray(image, np.float32), mask))
+    if idx.test_ids is not None:
+        test = sorted(idx.test_ids)
+        train = [i for i in range(len(views)) if i not in set(test)]
+    else:
+        train, test = default_split(len(views))
+    meta = {**idx.meta, "downscale": downscale, "row_scale": row_scale}
+    return Capture(views, train, test, idx.root, meta)
