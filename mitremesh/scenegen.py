@@ -1,0 +1,360 @@
+"""Render procedural objects into NeRF-format scene folders (layer 8).
+
+Folder layout (the cross-module contract)::
+
+    OUT/transforms.json   w, h, fl_x, fl_y, cx, cy, camera_angle_x, held_out, frames[]
+    OUT/scene.json        metadata: meshes, bbox diagonal, Chamfer of the initial mesh, ...
+    OUT/gt.ply            ground truth (uchar colours; lit: base_color_0..2, roughness, metallic)
+    OUT/init.ply          coarse initial mesh (uchar colours)
+    OUT/images/view_000.png ...  RGBA: linear RGB as rendered on the background, alpha = coverage
+    OUT/materials/view_000_albedo.png, view_000_roughness.png   (lit scene only)
+    OUT/envmap.exr        (lit scene only) the light the images were rendered under
+
+Unlit images are what the vertex-colour renderer shows: the interpolated vertex colour at
+the first hit, no shading, on the background colour (black by default). They come from
+:func:`reference_render`, a small primal renderer independent of the differentiable one
+(stratified n×n samples per pixel, box filter). The RGB channels hold the render itself
+(for a black background: colour premultiplied by coverage), so a loader that reads RGB as
+stored gets exactly what the renderer produces; alpha is the pixel coverage. The lit scene
+uses a ``principled`` BSDF reading per-vertex base colour, roughness and metallic, an
+``envmap`` emitter and the ``path`` integrator.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from . import backend
+from .atomic import write_text_atomic
+from .backend import keys
+from .geometry import bbox_diagonal, bounding_box
+from .io.camera import Camera, orbit_cameras
+from .io.cameras import save_nerf
+from .io.images import write_image
+from .io.meshes import save_mesh
+from .mesh import Mesh
+from .procedural import build_object
+from .render.sensors import load_sensor, sensor_dict
+
+log = logging.getLogger(__name__)
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_ENVMAP = Path(os.environ.get("MITREMESH_SHARED_DATA", ROOT.parent / "shared" / "data")) / (
+    "envmaps/envmap3.exr"
+)
+#: Per-vertex material columns of the lit scene and the Mitsuba attributes they become.
+MATERIALS = {"base_color": 3, "roughness": 1, "metallic": 1}
+_MAX_RAYS = 1 << 21  # rays per reference-render pass (bounds memory)
+
+
+@dataclass
+class SceneConfig:
+    """Options of ``mitremesh make-scene``.
+
+    Attributes:
+        views: number of cameras (on rings at -20°, 15° and 45° elevation).
+        resolution: image width = height in pixels.
+        seed: seeds camera jitter and the initial mesh's error field.
+        gt_faces: face budget of the GT mesh (None = the object's default, 40k-60k).
+        spp: samples per pixel of the unlit reference renderer (rounded up to n×n).
+        lit_spp: samples per pixel of the path tracer (lit scene; multi-jittered, rounded
+            up to n×n).
+        max_depth: path length of the path tracer.
+        fov_deg: horizontal field of view.
+        held_out_every: every k-th view is held out for testing (3DGS convention: 8).
+        envmap: lit scene light: an EXR path, or None for ../shared/data/envmaps/envmap3.exr
+            when present and a generated sky otherwise.
+        background: RGB where no surface is hit (composited into the images).
+    """
+
+    views: int = 24
+    resolution: int = 256
+    seed: int = 0
+    gt_faces: int | None = None
+    spp: int = 16
+    lit_spp: int = 36
+    max_depth: int = 4
+    fov_deg: float = 40.0
+    held_out_every: int = 8
+    envmap: str | None = None
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# Mitsuba scene assembly and the reference renderer
+# ---------------------------------------------------------------------------------------
+
+
+def mitsuba_mesh(mesh: Mesh, bsdf: dict | None = None, name: str = "mesh"):
+    """A ``mi.Mesh`` of ``mesh`` with every attribute column as a ``vertex_<name>`` attribute.
+
+    ``color`` becomes ``vertex_color`` (the name Mitsuba gives PLY colours).
+    """
+    mi = backend.ensure()
+    props = mi.Properties()
+    if bsdf is not None:
+        props["bsdf"] = mi.load_dict(bsdf)
+    m = mi.Mesh(name, mesh.V, mesh.F, props=props, has_vertex_normals=True)
+    params = mi.traverse(m)
+    params[keys.VERTEX_POSITIONS] = mi.Float(mesh.positions.astype(np.float32).ravel())
+    params[keys.FACES] = mi.UInt32(mesh.faces.astype(np.uint32).ravel())
+    params.update()  # also recomputes the smooth vertex normals
+    for col, values in mesh.attrs.items():
+        attr = keys.VERTEX_COLOR if col == "color" else f"vertex_{col}"
+        m.add_attribute(attr, values.shape[1], mi.Float(values.astype(np.float32).ravel()))
+    return m
+
+
+def reference_render(
+    scene, cam: Camera, attributes: dict[str, int], spp: int = 16
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """First-hit mesh attributes of ``scene`` seen by ``cam``, box-filtered.
+
+    Args:
+        scene: a loaded ``mi.Scene`` whose shapes carry the attributes.
+        cam: the camera.
+        attributes: Mitsuba attribute name -> channel count (1 or 3).
+        spp: samples per pixel; a stratified n×n grid with n = ceil(sqrt(spp)).
+
+    Returns:
+        (images, alpha): name -> (H, W, k) float32 mean over the samples that hit (straight
+        colour, 0 where nothing was hit), and (H, W) float32 coverage.
+    """
+    mi = backend.ensure()
+    import drjit as dr
+
+    n = max(1, math.ceil(math.sqrt(spp)))
+    w, h = cam.width, cam.height
+    sensor = load_sensor(cam)
+    rows = max(1, _MAX_RAYS // (w * n * n))
+    sums = {a: np.zeros((h, w, k), np.float64) for a, k in attributes.items()}
+    hits = np.zeros((h, w), np.float64)
+    sub = (np.arange(n) + 0.5) / n
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        jj, ii, sy, sx = np.meshgrid(
+            np.arange(r0, r1), np.arange(w), sub, sub, indexing="ij"
+        )  # (rows, W, n, n)
+        uv = mi.Point2f(((ii + sx) / w).ravel(), ((jj + sy) / h).ravel())
+        ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+        si = scene.ray_intersect(ray)
+        valid = si.is_valid()
+        shape = (r1 - r0, w, n * n)
+        hit = np.array(valid).reshape(shape)  # sync
+        hits[r0:r1] = hit.sum(axis=2)
+        for a, k in attributes.items():
+            if k == 1:
+                val = np.array(dr.select(valid, si.shape.eval_attribute_1(a, si, valid), 0.0))
+                val = val.reshape(*shape, 1)
+            else:
+                val = np.array(dr.select(valid, si.shape.eval_attribute_3(a, si, valid), 0.0))
+                val = val.T.reshape(*shape, 3)
+            sums[a][r0:r1] = (val * hit[..., None]).sum(axis=2)
+    denom = np.maximum(hits, 1.0)[..., None]
+    images = {a: (s / denom).astype(np.float32) for a, s in sums.items()}
+    return images, (hits / (n * n)).astype(np.float32)
+
+
+def sky_envmap(width: int = 512) -> np.ndarray:
+    """(width/2, width, 3) float32 lat-long sky (y up): blue zenith, white horizon, sun."""
+    hgt = width // 2
+    theta = (np.arange(hgt) + 0.5) / hgt * np.pi  # from +y down
+    phi = (np.arange(width) + 0.5) / width * 2 * np.pi
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), -np.sin(th) * np.cos(ph)], axis=-1)
+    up = d[..., 1:2]
+    sky = np.array([0.35, 0.55, 0.95]) * up + np.array([1.0, 1.0, 1.0]) * (1 - up)
+    ground = np.array([0.25, 0.22, 0.18]) * np.ones_like(up)
+    env = np.where(up > 0, sky, ground)
+    sun_dir = np.array([0.5, 0.6, 0.62]) / np.linalg.norm([0.5, 0.6, 0.62])
+    sun = np.exp(-(1.0 - d @ sun_dir) / 2e-3)[..., None] * np.array([40.0, 36.0, 30.0])
+    return (env + sun).astype(np.float32)
+
+
+def _render_lit(scene, cam: Camera, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Path-traced (H, W, 3) radiance (black where the envmap is seen) and (H, W) coverage."""
+    mi = backend.ensure()
+    # multi-jittered samples: at 32 spp about half the error of independent 64 spp
+    desc = sensor_dict(cam, spp=spp, film={"pixel_format": "rgba"}, sampler="multijitter")
+    img = np.array(mi.render(scene, sensor=mi.load_dict(desc), spp=spp, seed=seed))  # sync
+    return img[..., :3].astype(np.float32), img[..., 3].astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------
+# Cameras, light, views
+# ---------------------------------------------------------------------------------------
+
+
+def _upright(cam: Camera, up: np.ndarray) -> Camera:
+    """``cam`` rolled by 180° about its view axis when its image "down" axis points up."""
+    if float(cam.c2w[:3, 1] @ up) <= 0:
+        return cam
+    return cam.with_c2w(cam.c2w @ np.diag([-1.0, -1.0, 1.0, 1.0]))
+
+
+def scene_cameras(mesh: Mesh, cfg: SceneConfig) -> list[Camera]:
+    """``cfg.views`` upright orbit cameras (y up) whose view fits ``mesh``'s bounding sphere."""
+    lo, hi = bounding_box(mesh.positions)
+    center = 0.5 * (lo + hi)
+    radius = float(np.linalg.norm(mesh.positions - center, axis=1).max())
+    dist = radius / math.sin(math.radians(cfg.fov_deg) / 2) * 1.1
+    cams = orbit_cameras(
+        cfg.views, dist, cfg.resolution, cfg.resolution, cfg.fov_deg, center, seed=cfg.seed
+    )
+    return [_upright(c, np.array([0.0, 1.0, 0.0])) for c in cams]
+
+
+def load_envmap(path: str | os.PathLike | None) -> tuple[np.ndarray, str]:
+    """(H, W, 3) float32 lat-long light and a description of where it came from.
+
+    ``path`` None: the shared ``envmap3.exr`` when present, else :func:`sky_envmap`.
+    """
+    mi = backend.ensure()
+    src = Path(path) if path else SHARED_ENVMAP
+    if src.is_file():
+        return np.array(mi.Bitmap(str(src)), dtype=np.float32)[..., :3], str(src)
+    if path:
+        raise FileNotFoundError(2, "environment map not found", str(src))
+    log.info("%s not found: lighting the scene with a generated sky", src)
+    return sky_envmap(), "generated sky (scenegen.sky_envmap)"
+
+
+def _lit_scene(gt: Mesh, envmap_file: Path, cfg: SceneConfig):
+    mi = backend.ensure()
+    bsdf = {"type": "principled"}
+    bsdf.update({m: {"type": "mesh_attribute", "name": f"vertex_{m}"} for m in MATERIALS})
+    return mi.load_dict(
+        {
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": cfg.max_depth, "hide_emitters": True},
+            "mesh": mitsuba_mesh(gt, bsdf),
+            "light": {"type": "envmap", "filename": str(envmap_file)},
+        }
+    )
+
+
+def _render_views(scene, cams: list[Camera], out: Path, cfg: SceneConfig, lit: bool) -> None:
+    bg = np.asarray(cfg.background, dtype=np.float32)
+    n_lit = math.ceil(math.sqrt(cfg.lit_spp)) ** 2
+    attrs = {"vertex_base_color": 3, "vertex_roughness": 1} if lit else {keys.VERTEX_COLOR: 3}
+    for k, cam in enumerate(tqdm(cams, desc="render views", leave=False, disable=None)):
+        images, alpha = reference_render(scene, cam, attrs, cfg.spp)
+        a = alpha[..., None]
+        if lit:
+            albedo = images["vertex_base_color"] * a + bg * (1 - a)
+            stem = out / "materials" / cam.name
+            write_image(f"{stem}_albedo.png", np.concatenate([albedo, a], axis=2))
+            write_image(f"{stem}_roughness.png", images["vertex_roughness"][..., 0])
+            # the photo's coverage is that of the path tracer's own samples
+            radiance, alpha = _render_lit(scene, cam, n_lit, seed=cfg.seed * 1000 + k)
+            a = alpha[..., None]
+            rgb = radiance + bg * (1 - a)
+        else:
+            rgb = images[keys.VERTEX_COLOR] * a + bg * (1 - a)
+        write_image(out / "images" / f"{cam.name}.png", np.concatenate([rgb, a], axis=2))
+
+
+# ---------------------------------------------------------------------------------------
+# The folder
+# ---------------------------------------------------------------------------------------
+
+
+def make_scene(name: str, out: str | os.PathLike, cfg: SceneConfig | None = None) -> dict:
+    """Build object ``name``, render its views and write the scene folder ``out``.
+
+    Args:
+        name: a scene of :data:`mitremesh.procedural.OBJECTS`.
+        out: output folder (created; existing files of the same names are replaced).
+        cfg: options (default :class:`SceneConfig`).
+
+    Returns:
+        The scene.json metadata.
+    """
+    cfg = cfg or SceneConfig()
+    if cfg.views < 1 or cfg.resolution < 8 or cfg.spp < 1 or cfg.lit_spp < 1:
+        raise ValueError(
+            f"make-scene: need views >= 1, resolution >= 8, spp >= 1, lit_spp >= 1 (got "
+            f"views={cfg.views}, resolution={cfg.resolution}, spp={cfg.spp}, "
+            f"lit_spp={cfg.lit_spp})"
+        )
+    t0 = time.perf_counter()
+    out = Path(out)
+    obj = build_object(name, gt_faces=cfg.gt_faces, seed=cfg.seed)
+    gt, init = obj.gt, obj.init
+    cams = scene_cameras(gt, cfg)
+    every = cfg.held_out_every
+    held_out = list(range(0, cfg.views, every)) if every > 0 and cfg.views > 1 else []
+    lit = obj.spec.materials is not None
+    extra: dict = {}
+    mi = backend.ensure()
+    if lit:
+        env, source = load_envmap(cfg.envmap)
+        out.mkdir(parents=True, exist_ok=True)
+        mi.Bitmap(np.ascontiguousarray(env)).write(str(out / "envmap.exr"))
+        scene = _lit_scene(gt, out / "envmap.exr", cfg)
+        extra = {
+            "envmap": "envmap.exr",
+            "envmap_source": source,
+            "envmap_to_world": np.eye(4).tolist(),
+            "materials": {
+                m: [m] if k == 1 else [f"{m}_{i}" for i in range(k)] for m, k in MATERIALS.items()
+            },
+            "material_images": ["materials/{view}_albedo.png", "materials/{view}_roughness.png"],
+            "renderer": f"path (max_depth {cfg.max_depth}, "
+            f"{math.ceil(math.sqrt(cfg.lit_spp)) ** 2} spp multijitter), principled BSDF",
+        }
+    else:
+        scene = mi.load_dict({"type": "scene", "mesh": mitsuba_mesh(gt.with_attrs(["color"]))})
+        extra = {"renderer": "first-hit vertex colour, unlit (scenegen.reference_render)"}
+    _render_views(scene, cams, out, cfg, lit)
+    save_nerf(out / "transforms.json", cams, [f"images/{c.name}.png" for c in cams], held_out)
+    save_mesh(out / "gt.ply", gt)
+    save_mesh(out / "init.ply", init)
+    meta = _metadata(name, obj, cfg, held_out, extra)
+    meta["seconds"] = round(time.perf_counter() - t0, 2)
+    write_text_atomic(out / "scene.json", json.dumps(meta, indent=1))
+    log.info("wrote %s (%d views, %.1f s)", out, len(cams), meta["seconds"])
+    return meta
+
+
+def _metadata(name: str, obj, cfg: SceneConfig, held_out: list[int], extra: dict) -> dict:
+    gt, init, cd = obj.gt, obj.init, obj.init_info["chamfer"]
+    lo, hi = bounding_box(gt.positions)
+    ref_spp = math.ceil(math.sqrt(cfg.spp)) ** 2
+    return {
+        "name": name,
+        "kind": name,
+        "description": obj.spec.description,
+        "seed": cfg.seed,
+        "config": asdict(cfg),
+        "gt_mesh": "gt.ply",
+        "init_mesh": "init.ply",
+        "gt_vertices": gt.V,
+        "gt_faces": gt.F,
+        "init_vertices": init.V,
+        "init_faces": init.F,
+        "bbox_min": lo.tolist(),
+        "bbox_max": hi.tolist(),
+        "bbox_diagonal": bbox_diagonal(gt.positions),
+        "cd_init": cd["mean"],
+        "cd_init_fraction": obj.init_info["cd_fraction"],
+        "cd_init_accuracy": cd["accuracy"],
+        "cd_init_completeness": cd["completeness"],
+        "fscore_init": cd["fscore"],
+        "fscore_threshold": cd["threshold"],
+        "held_out": held_out,
+        "images": "RGBA PNG: linear RGB of the render on the background, alpha = coverage",
+        "background": list(cfg.background),
+        "color_space": "linear",
+        "coverage_spp": ref_spp,
+        **extra,
+    }
