@@ -140,8 +140,8 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
                 return int(im.size[0]), int(im.size[1])
         except ImportError:  # pragma: no cover - Pillow comes with scikit-image
             pass
-        except Exception as e:
-            raise FormatError(f"{path}: not a readable image ({e})") from e
+        except Exception as e:  # PIL.UnidentifiedImageError, truncated headers, ...
+            raise FormatError(f"{path}: not a readable image (corrupt or unsupported)") from e
     img = read_raw(path)
     return int(img.shape[1]), int(img.shape[0])
 
