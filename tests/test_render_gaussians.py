@@ -28,7 +28,7 @@ def few_gaussians() -> Gaussians:
     )
 
 
-def reference_render(g: Gaussians, cam: Camera, min_t: float = 1e-3):
+def reference_render(g: Gaussians, cam: Camera, min_t: float = 0.01):
     """Slow, obvious per-pixel compositing (pixel centres) with the same model."""
     o, d = cam.pixel_rays()
     rot = quat_to_matrix(g.quats)  # (N, 3, 3)
@@ -115,7 +115,7 @@ def test_plane_depth_is_camera_z(mi):
         opacities=np.full(n, 0.9),
         sh=np.tile(((np.array([0.2, 0.4, 0.6]) - 0.5) / SH_C0)[None, None], (n, 1, 1)),
     )
-    r = GaussianRenderer(g)
+    r = GaussianRenderer(g, min_transmittance=1e-3)
     cam = Camera(40, 40, 24, 24, 48, 48, look_at((0.3, 0.2, 2.5), (0.3, 0.2, 0.0)))
     out = r.render(cam, spp=4, channels=("rgb", "depth", "median_depth", "alpha"))
     assert out["alpha"].min() > 0.99

@@ -54,7 +54,7 @@ def _volprim_depth_class():
            - Most primitives composited along one ray (-1 = no limit). (Default: 256)
          * - min_transmittance
            - |float|
-           - A ray stops once its transmittance drops below this value. (Default: 0.001)
+           - A ray stops once its transmittance drops below this value. (Default: 0.01)
          * - srgb_primitives
            - |bool|
            - Convert the SH colour from sRGB to linear. (Default: False)
@@ -76,7 +76,7 @@ def _volprim_depth_class():
 
             .. code-tab:: python
 
-                'integrator': {'type': 'volprim_depth', 'min_transmittance': 1e-3}
+                'integrator': {'type': 'volprim_depth', 'min_transmittance': 0.001}
         """
 
         def __init__(self, props):
@@ -85,7 +85,7 @@ def _volprim_depth_class():
             if "srgb_primitives" not in props:
                 props["srgb_primitives"] = False
             super().__init__(props)
-            self.min_transmittance = float(props.get("min_transmittance", 1e-3))
+            self.min_transmittance = float(props.get("min_transmittance", 0.01))
             if not 0.0 <= self.min_transmittance < 1.0:
                 raise ValueError(
                     f"volprim_depth: 'min_transmittance' must lie in [0, 1), "
@@ -203,7 +203,7 @@ class GaussianRenderer:
         gaussians: Gaussians | str | os.PathLike,
         srgb: bool = False,
         extent: float = 3.0,
-        min_transmittance: float = 1e-3,
+        min_transmittance: float = 0.01,
         max_primitives: int = 256,
         variant: str | None = None,
     ) -> None:
