@@ -46,9 +46,10 @@ def load_inputs(
 
     xml_mesh = None
     if scene is not None:
-        from .render.scene_xml import load_scene_xml
+        from .render.scene_xml import load_scene
 
-        capture, xml_mesh = load_scene_xml(scene, downscale=downscale)
+        capture = load_capture(scene, downscale=downscale)
+        xml_mesh = load_scene(scene).mesh
     else:
         capture = load_capture(capture, downscale=downscale)
     if mesh is not None:
@@ -149,3 +150,54 @@ def _jsonable(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
     return x
+
+
+def demo_config(iterations: int | None = None) -> RefineConfig:
+    """The settings of ``mitremesh demo`` (a few minutes on 2 CPU cores)."""
+    cfg = config_mod.preset("synthetic")
+    cfg.iterations = iterations or 200
+    cfg.checkpoint_every = 50
+    return cfg
+
+
+def run_demo(
+    out_dir: str | Path,
+    scene: str = "band",
+    views: int = 24,
+    resolution: int = 192,
+    iterations: int | None = None,
+    progress: bool = True,
+) -> dict:
+    """Generate scene ``scene`` into ``out_dir/scene`` (reused when present), refine its
+    coarse mesh into ``out_dir/refine`` and return the summary (Chamfer, PSNR, time)."""
+    from .io.capture import load_capture
+    from .io.meshes import load_mesh
+    from .scenegen import SceneConfig, make_scene
+
+    out = Path(out_dir)
+    scene_dir = out / "scene"
+    meta_path = scene_dir / "scene.json"
+    if meta_path.is_file():
+        meta = json.loads(meta_path.read_text())
+        log.info("reusing generated scene %s", scene_dir)
+    else:
+        log.info("generating scene %r into %s", scene, scene_dir)
+        meta = make_scene(scene, scene_dir, SceneConfig(views=views, resolution=resolution))
+    capture = load_capture(scene_dir)
+    init = load_mesh(scene_dir / meta["init_mesh"])
+    gt = load_mesh(scene_dir / meta["gt_mesh"])
+    summary = refine_to_folder(
+        capture, init, out / "refine", demo_config(iterations), gt=gt, progress=progress
+    )
+    keys = (
+        "vertices_init",
+        "vertices",
+        "cd_init",
+        "cd_refined",
+        "psnr_masked_init",
+        "psnr_masked_refined",
+        "psnr_init",
+        "psnr_refined",
+        "seconds",
+    )
+    return {k: summary[k] for k in keys if k in summary}
