@@ -272,3 +272,52 @@ def preset(name: str) -> RefineConfig:
 
 
 PRESETS = ("synthetic", "dtu", "dtc", "fast")
+
+@dataclasses.dataclass
+class InitConfig:
+    """Initial meshes from depth maps, Gaussian splats or masks (TSDF / visual hull).
+
+    Attributes:
+        voxel_size: voxel edge as a fraction of the longest side of the grid bounds
+            (1/128 gives 128 voxels along that side).
+        truncation: TSDF truncation distance in voxels.
+        bounds: (x0, y0, z0, x1, y1, z1) world-space grid box; None = estimated from the
+            input (depth points, Gaussian centres, or a coarse visual hull of the masks).
+        padding: margin added on every side of estimated bounds, as a fraction of their
+            extent.
+        chunk_voxels: voxels processed at once; bounds the temporary memory of fusion and
+            carving (about 60 bytes per voxel per chunk).
+        min_component_fraction: connected pieces with fewer faces than this fraction of the
+            largest piece are removed.
+        keep_largest: keep only the largest connected piece.
+        carve_missing_depth: where no mask exists, treat pixels without depth (0, inf,
+            NaN) as empty space seen through (generated and Gaussian depth); False treats
+            them as unknown (sensor holes).
+        depth_is_ray_distance: depth maps hold distance along the pixel ray instead of
+            camera-space z; they are converted before fusion.
+        hull_min_views: fraction of the views in whose image a voxel must lie to count as
+            inside the visual hull (stops stray regions seen by only a few cameras).
+        color: per-vertex colours: "photos" (projected into the photos with visibility),
+            "volume" (fused colour volume of the TSDF), or "none".
+        gaussian_spp: samples per pixel when rendering Gaussian splats to depth.
+        gaussian_alpha: rendered Gaussian opacity below which a pixel counts as empty.
+        gaussian_depth: which rendered Gaussian depth is fused: "median" (where the
+            transmittance reaches 0.5; sharp at depth edges) or "expected" (opacity-weighted
+            mean z).
+    """
+
+    voxel_size: float = 1.0 / 128.0
+    truncation: float = 4.0
+    bounds: tuple[float, float, float, float, float, float] | None = None
+    padding: float = 0.05
+    chunk_voxels: int = 1 << 17
+    min_component_fraction: float = 0.05
+    keep_largest: bool = False
+    carve_missing_depth: bool = True
+    depth_is_ray_distance: bool = False
+    hull_min_views: float = 0.5
+    color: str = "photos"
+    gaussian_spp: int = 16
+    gaussian_alpha: float = 0.5
+    gaussian_depth: str = "median"
+
