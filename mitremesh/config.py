@@ -176,6 +176,9 @@ class LossConfig:
         w_mask: weight of the silhouette term mean |alpha - mask| where masks exist.
         ssim_weight: share of (1 - SSIM) in L_rgb (the rest is L1).
         w_normal_consistency: relative weight of the normal-consistency part of L_reg.
+        rgb_mask_erode: pixels by which the mask is eroded for the photometric loss, so
+            anti-aliased silhouette pixels (darkened by the background) do not pull the
+            colours of grazing surfaces dark; the silhouette itself is fitted by w_mask.
     """
 
     w_rgb: float = 3.0
@@ -184,6 +187,7 @@ class LossConfig:
     w_mask: float = 1.0
     ssim_weight: float = 0.2
     w_normal_consistency: float = 1.0
+    rgb_mask_erode: int = 1
 
 
 @dataclasses.dataclass
@@ -225,6 +229,9 @@ class RefineConfig:
             bounding-box diagonal.
         init_edge: initial reference edge length as a fraction of the diagonal (0 = the
             initial mesh's mean edge length, clamped to edge_limits).
+        min_edge_pixels: lower bound of the reference edge length in pixels of the
+            training views (the median footprint of a pixel on the mesh); edges much
+            smaller than a pixel cannot be constrained by the photos. 0 disables it.
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
@@ -238,6 +245,7 @@ class RefineConfig:
     remesh_every: int = 10
     edge_limits: tuple[float, float] = (0.004, 0.04)
     init_edge: float = 0.0
+    min_edge_pixels: float = 2.0
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
@@ -272,6 +280,7 @@ def preset(name: str) -> RefineConfig:
 
 
 PRESETS = ("synthetic", "dtu", "dtc", "fast")
+
 
 @dataclasses.dataclass
 class InitConfig:
@@ -321,3 +330,48 @@ class InitConfig:
     gaussian_alpha: float = 0.5
     gaussian_depth: str = "median"
 
+
+@dataclasses.dataclass
+class RelightConfig:
+    """Material transfer, fine-tuning/estimation and env-map relighting (DESIGN §10).
+
+    Attributes:
+        iterations: material fine-tuning iterations after a transfer (0 = none).
+        estimate_iterations: iterations when materials are estimated without a cloud.
+        lr: Adam learning rate of the material values (they live in [0, 1]).
+        lr_final: learning rate reached at the last iteration (exponential decay).
+        views_per_iter: photos rendered per iteration.
+        spp_train: samples per pixel of the differentiable (``prb``) renders.
+        spp_render: samples per pixel of the relit (``path``) renders.
+        max_depth: path length of both integrators (the photos' renderer should match).
+        loss: "l2" or "l1" image loss inside the masks.
+        smooth_weight: weight of the uniform-Laplacian smoothness term on the materials
+            (filters transfer noise; relative to the image loss, both as means).
+        fit_metallic: optimize metallic too (R3DG has none; off keeps it as transferred).
+        min_roughness: lower clamp of roughness while fitting.
+        knn: neighbours of the k-NN transfer.
+        normal_cos: minimum normal agreement (cosine) of the k-NN transfer.
+        envmap_convention: "r3dg" (z-up lat-long lookup of R3DG) or "mitsuba" (y-up).
+        envmap_rotation: rotation of the env maps about the world up axis, degrees.
+        photo_srgb: photos are sRGB-encoded (converted to linear before fitting).
+        seed: view-sampling and render seed.
+    """
+
+    iterations: int = 100
+    estimate_iterations: int = 300
+    lr: float = 0.03
+    lr_final: float = 0.005
+    views_per_iter: int = 2
+    spp_train: int = 8
+    spp_render: int = 64
+    max_depth: int = 4
+    loss: str = "l2"
+    smooth_weight: float = 1.0
+    fit_metallic: bool = False
+    min_roughness: float = 0.05
+    knn: int = 8
+    normal_cos: float = 0.5
+    envmap_convention: str = "r3dg"
+    envmap_rotation: float = 0.0
+    photo_srgb: bool = False
+    seed: int = 0

@@ -15,6 +15,16 @@ def face_normals(positions: np.ndarray, faces: np.ndarray, normalize: bool = Tru
     return n
 
 
+def scatter_add(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
+    """out[i] = sum of values[j] over index[j] == i; values (N,) or (N, k). Much faster
+    than ``np.add.at``."""
+    if values.ndim == 1:
+        return np.bincount(index, values, minlength=size)
+    return np.stack(
+        [np.bincount(index, values[:, k], minlength=size) for k in range(values.shape[1])], axis=1
+    )
+
+
 def face_areas(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(F,) triangle areas."""
     return 0.5 * np.linalg.norm(face_normals(positions, faces, normalize=False), axis=1)
@@ -23,9 +33,7 @@ def face_areas(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(V, 3) unit area-weighted vertex normals (zero for unreferenced vertices)."""
     n = face_normals(positions, faces, normalize=False)
-    vn = np.zeros_like(positions)
-    for i in range(3):
-        np.add.at(vn, faces[:, i], n)
+    vn = scatter_add(faces.ravel(), np.repeat(n, 3, axis=0), len(positions))
     norm = np.linalg.norm(vn, axis=1, keepdims=True)
     return np.where(norm > 1e-20, vn / np.maximum(norm, 1e-20), 0.0)
 

@@ -109,6 +109,10 @@ def refine(
         initial = prepare_initial(capture, mesh, renderer, train_ids, rend_cfg.spp)
         diag = bbox_diagonal(initial.positions)
         lo_lim, hi_lim = (float(x) * diag for x in cfg.edge_limits)
+        if cfg.min_edge_pixels > 0:
+            foot = pixel_footprint(initial, [cams[i] for i in train_ids])
+            lo_lim = max(lo_lim, cfg.min_edge_pixels * foot)
+            hi_lim = max(hi_lim, lo_lim)
         use_geo = cfg.loss.w_geo > 0
         pseudo = render_pseudo_gt(renderer, initial, train_ids, rend_cfg.spp) if use_geo else {}
         use_density = cfg.remesh.use_density and cfg.remesh_every > 0 and cfg.optimize_positions
@@ -147,6 +151,7 @@ def refine(
         channels += ["depth", "normal"]
     images = {i: capture.views[i].image for i in train_ids}
     masks = {i: capture.views[i].mask for i in train_ids}
+    rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in masks.items()}
 
     def checkpoint(step: int) -> None:
         if ckpt_path is not None:
@@ -178,7 +183,15 @@ def refine(
                     out = renderer.render(v, channels=channels, seed=seed)
                 with timer("loss"):
                     grads = _image_losses(
-                        out, images[v], masks[v], pseudo.get(v), cfg, diag, terms, len(views)
+                        out,
+                        images[v],
+                        masks[v],
+                        rgb_masks[v],
+                        pseudo.get(v),
+                        cfg,
+                        diag,
+                        terms,
+                        len(views),
                     )
                 with timer("backward"):
                     renderer.backward(v, grads, seed=seed)
@@ -186,7 +199,7 @@ def refine(
                 d_pos, d_col = renderer.gradients()
             with timer("optimizer"):
                 if cfg.loss.w_reg > 0 and cfg.optimize_positions:
-                    scale = mean_edge_length(state.positions, state.faces)
+                    scale = reg.mean_edge_length(state.positions)
                     r_val, r_grad, _ = reg(state.positions, scale, cfg.loss.w_normal_consistency)
                     terms["reg"] = cfg.loss.w_reg * r_val
                     d_pos = d_pos + cfg.loss.w_reg * r_grad
@@ -233,13 +246,30 @@ def refine(
     return RefineResult(mesh=state, initial=initial, stats=stats)
 
 
-def _image_losses(out, image, mask, pgt, cfg: RefineConfig, diag: float, terms, nviews):
+def pixel_footprint(mesh: Mesh, cams) -> float:
+    """Median over ``cams`` of the size of one pixel at the mesh centre's depth."""
+    c = mesh.positions.mean(axis=0, keepdims=True)
+    sizes = [float(cam.to_camera(c)[0, 2]) / cam.fx for cam in cams]
+    return float(np.median(np.abs(sizes)))
+
+
+def erode(mask, pixels: int):
+    """``mask`` (H, W) bool eroded by ``pixels`` (None stays None)."""
+    if mask is None or pixels <= 0:
+        return mask
+    import cv2
+
+    k = np.ones((2 * pixels + 1, 2 * pixels + 1), np.uint8)
+    return cv2.erode(mask.astype(np.uint8), k).astype(bool)
+
+
+def _image_losses(out, image, mask, rgb_mask, pgt, cfg: RefineConfig, diag, terms, nviews):
     """Losses of one rendered view; returns the image-space gradients by channel."""
     lc = cfg.loss
     grads = {}
     w = 1.0 / nviews
     if lc.w_rgb > 0:
-        val, g = rgb_loss(out["rgb"], image, mask, lc.ssim_weight)
+        val, g = rgb_loss(out["rgb"], image, rgb_mask, lc.ssim_weight)
         terms["rgb"] += w * lc.w_rgb * val
         grads["rgb"] = (w * lc.w_rgb) * g
     if mask is not None and lc.w_mask > 0:

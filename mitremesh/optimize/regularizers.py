@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry import uniform_laplacian, unique_edges
+from ..geometry import scatter_add, uniform_laplacian, unique_edges
 
 
 def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0):
@@ -24,17 +24,17 @@ def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0
 
 def face_adjacency_mean(faces: np.ndarray) -> sp.csr_matrix:
     """(F, F) row-normalized face adjacency over shared edges (rows of isolated faces = 0)."""
-    edges, fe = unique_edges(faces)
-    f_idx = np.repeat(np.arange(len(faces)), 3)
-    e_idx = fe.ravel()
-    inc = sp.coo_matrix((np.ones(len(e_idx)), (f_idx, e_idx)), shape=(len(faces), len(edges)))
-    inc = inc.tocsr()
-    adj = (inc @ inc.T).tocsr()
-    adj.setdiag(0)
-    adj.eliminate_zeros()
-    adj.data[:] = 1.0
-    deg = np.asarray(adj.sum(axis=1)).ravel()
-    return (sp.diags(np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)) @ adj).tocsr()
+    _, fe = unique_edges(faces)
+    e = fe.ravel()  # (3F,) edge id of each face side
+    order = np.argsort(e, kind="stable")
+    es, fs = e[order], order // 3
+    pair = es[1:] == es[:-1]  # consecutive sides sharing an edge (manifold: 2 per edge)
+    a, b = fs[:-1][pair], fs[1:][pair]
+    nf = len(faces)
+    i, j = np.concatenate([a, b]), np.concatenate([b, a])
+    deg = np.bincount(i, minlength=nf).astype(np.float64)
+    w = 1.0 / np.maximum(deg[i], 1)
+    return sp.csr_matrix((w, (i, j)), shape=(nf, nf))
 
 
 def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: sp.csr_matrix):
@@ -52,10 +52,8 @@ def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: 
     gc = (gn - n * (gn * n).sum(axis=1, keepdims=True)) / norm  # through the normalization
     g1 = np.cross(e2, gc)
     g2 = np.cross(gc, e1)
-    grad = np.zeros_like(positions)
-    np.add.at(grad, faces[:, 1], g1)
-    np.add.at(grad, faces[:, 2], g2)
-    np.add.at(grad, faces[:, 0], -(g1 + g2))
+    idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    grad = scatter_add(idx, np.concatenate([g1, g2, -(g1 + g2)]), len(positions))
     return value, grad
 
 
@@ -64,8 +62,13 @@ class Regularizer:
 
     def __init__(self, num_vertices: int, faces: np.ndarray):
         self.faces = faces
+        self.edges, _ = unique_edges(faces)  # (E, 2)
         self.lap = uniform_laplacian(num_vertices, faces)
         self.adj_mean = face_adjacency_mean(faces)
+
+    def mean_edge_length(self, positions: np.ndarray) -> float:
+        e = self.edges
+        return float(np.linalg.norm(positions[e[:, 0]] - positions[e[:, 1]], axis=1).mean())
 
     def __call__(self, positions: np.ndarray, scale: float, w_nc: float = 1.0):
         """Sum of the Laplacian and (weighted) normal-consistency losses, and gradient."""
