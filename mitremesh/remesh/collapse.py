@@ -1,0 +1,172 @@
+"""Edge collapse (DESIGN §5): flagged faces nominate edges, rank rounds pick a safe set.
+
+A face is flagged when its normal opposes the sum of its vertex normals (a fold-over) or
+its area is below ½·lo². A flagged face nominates its shortest edge with probability
+``shortest_prob`` and a random one otherwise. Priority = nominated + max(0, 1 - L/lo);
+every edge with positive priority that passes the link condition is a candidate, and rank
+rounds keep candidates that outrank every candidate touching their closed 1-rings, so no
+two chosen collapses lie within two rings of each other and all can run at once.
+
+Boundary rules: a boundary edge collapses only if its face has an interior edge; an
+interior edge never joins two boundary vertices; an interior edge with one boundary
+endpoint merges onto that endpoint (so open borders do not shrink), all others merge at
+the midpoint.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import Mesh
+from .carry import Step, carry_mesh, identity_parents
+from .ranks import select_independent
+from .thresholds import as_vertex_array, edge_mean
+from .topology import Topology, build_topology
+
+
+def vertex_normal_sums(
+    positions: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None
+) -> np.ndarray:
+    """(V, 3) sums of the area-weighted normals of the faces around each vertex.
+
+    Args:
+        positions: (V, 3); faces: (F, 3).
+        face_normals: (F, 3) unnormalized face normals, when already computed.
+    """
+    fn = face_normal_vectors(positions, faces) if face_normals is None else face_normals
+    V = positions.shape[0]  # noqa: N806
+    out = np.zeros((V, 3))
+    for k in range(3):
+        for corner in range(3):
+            out[:, k] += np.bincount(faces[:, corner], fn[:, k], minlength=V)
+    return out
+
+
+def face_normal_vectors(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) unnormalized face normals (length = 2·area)."""
+    p0, p1, p2 = (positions[faces[:, i]] for i in range(3))
+    return np.cross(p1 - p0, p2 - p0)
+
+
+def common_neighbor_count(topo: Topology, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) number of vertices adjacent to both ``a[i]`` and ``b[i]`` (N,) int64."""
+    V = topo.num_vertices  # noqa: N806
+    e = topo.edges
+    src = np.concatenate([e[:, 0], e[:, 1]])
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    order = np.argsort(src, kind="stable")
+    nbr = dst[order]  # (2E,) CSR column indices
+    rowptr = np.zeros(V + 1, dtype=np.int64)
+    np.cumsum(topo.valence, out=rowptr[1:])
+    # expand the endpoint with the smaller valence, look the other one up
+    swap = topo.valence[a] > topo.valence[b]
+    u, w = np.where(swap, b, a), np.where(swap, a, b)
+    n = topo.valence[u]
+    total = int(n.sum())
+    owner = np.repeat(np.arange(len(u)), n)  # (total,) candidate of each probe
+    local = np.arange(total) - np.repeat(np.cumsum(n) - n, n)
+    x = nbr[rowptr[u][owner] + local]  # (total,) neighbours of u
+    found = topo.find(w[owner], x) >= 0
+    return np.bincount(owner, weights=found, minlength=len(u)).astype(np.int64)
+
+
+def collapse_candidates(
+    mesh: Mesh,
+    topo: Topology,
+    lo: np.ndarray,
+    rng: np.random.Generator,
+    shortest_prob: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Valid collapse candidates and their priorities.
+
+    Returns:
+        cand: (C,) int64 edge indices; priority: (C,) float64.
+    """
+    P, F = mesh.positions, mesh.faces  # noqa: N806
+    edges = topo.edges
+    length = np.linalg.norm(P[edges[:, 0]] - P[edges[:, 1]], axis=1)  # (E,)
+    lo_e = edge_mean(lo, edges)
+
+    fn = face_normal_vectors(P, F)  # (F, 3)
+    vn = vertex_normal_sums(P, F, fn)
+    folded = np.einsum("ij,ij->i", fn, vn[F[:, 0]] + vn[F[:, 1]] + vn[F[:, 2]]) < 0
+    area = 0.5 * np.linalg.norm(fn, axis=1)
+    lo_f = (lo[F[:, 0]] + lo[F[:, 1]] + lo[F[:, 2]]) / 3.0
+    flagged = np.flatnonzero(folded | (area < 0.5 * lo_f**2))
+    fe = topo.face_edges[flagged]  # (k, 3)
+    pick = np.argmin(length[fe], axis=1)
+    rand = rng.random(len(flagged)) >= shortest_prob
+    pick[rand] = rng.integers(0, 3, int(rand.sum()))
+    priority = np.maximum(0.0, 1.0 - length / np.maximum(lo_e, 1e-300))
+    priority[fe[np.arange(len(flagged)), pick]] += 1.0
+
+    cand = np.flatnonzero(priority > 0)
+    count = topo.edge_count[cand]
+    bv = topo.boundary_vertex
+    a, b = edges[cand, 0], edges[cand, 1]
+    interior, border = count == 2, count == 1
+    ok = (interior | border) & ~(interior & bv[a] & bv[b])
+    # a boundary edge of a face whose three edges are all boundary (a lone triangle)
+    fe_c = topo.face_edges[topo.edge_halves[cand, 0] // 3]  # (C, 3)
+    ec = topo.edge_count
+    lone = (ec[fe_c[:, 0]] == 1) & (ec[fe_c[:, 1]] == 1) & (ec[fe_c[:, 2]] == 1)
+    ok &= ~(border & lone)
+    # the opposite vertices lose one edge each: keep them at valence >= 3 (2 on a border)
+    val = topo.valence
+    for side in (0, 1):
+        opp = topo.opposite(side, cand)
+        o = np.maximum(opp, 0)
+        ok &= (opp < 0) | (val[o] >= np.where(bv[o], 3, 4))
+    cand, interior = cand[ok], interior[ok]
+    # link condition: the endpoints share exactly the opposite vertices of the edge
+    common = common_neighbor_count(topo, edges[cand, 0], edges[cand, 1])
+    keep = common == np.where(interior, 2, 1)
+    return cand[keep], priority[cand[keep]]
+
+
+def collapse_edges(
+    mesh: Mesh,
+    lo: float | np.ndarray,
+    *,
+    rng: np.random.Generator | None = None,
+    shortest_prob: float = 0.8,
+    rounds: int = 3,
+    topology: Topology | None = None,
+) -> Step:
+    """Collapse short edges and edges of flagged faces.
+
+    Removed vertices stay in the arrays, referenced by no face, until :func:`pack`.
+
+    Args:
+        mesh: the mesh (manifold edges; orientation consistent).
+        lo: lower edge-length threshold, a scalar or (V,) per vertex.
+        rng: random generator for nominations and tie-breaks (default: seed 0).
+        shortest_prob: probability that a flagged face nominates its shortest edge.
+        rounds: rank rounds of the conflict-free selection.
+        topology: the mesh's :func:`build_topology`, when already at hand.
+
+    Returns:
+        Step: mesh with V vertices, parent map (V, 2) (a kept endpoint lists both
+        endpoints), number of collapses.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    V = mesh.V  # noqa: N806
+    lo = as_vertex_array(lo, V, "collapse_edges lo")
+    topo = build_topology(mesh.faces, V) if topology is None else topology
+    cand, priority = collapse_candidates(mesh, topo, lo, rng, shortest_prob)
+    pick = select_independent(topo.edges[cand], priority, V, rng, topo.edges, rounds)
+    chosen = cand[pick]
+    a, b = topo.edges[chosen, 0], topo.edges[chosen, 1]
+    bv = topo.boundary_vertex
+    swap = bv[b] & ~bv[a]  # keep the boundary endpoint
+    keep, gone = np.where(swap, b, a), np.where(swap, a, b)
+    midpoint = bv[a] == bv[b]
+    remap = np.arange(V, dtype=np.int64)
+    remap[gone] = keep
+    faces = remap[mesh.faces]
+    alive = (
+        (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    )
+    parents = identity_parents(V)
+    parents[keep, 1] = np.where(midpoint, gone, keep)
+    return Step(carry_mesh(mesh, parents, faces[alive]), parents, int(len(chosen)))
