@@ -156,7 +156,7 @@ def scene_dirs(tmp_path_factory, mi):
     root = tmp_path_factory.mktemp("scenes")
     out = {}
     for name in ("band", "lit"):
-        cfg = SceneConfig(views=9, resolution=40, gt_faces=4000, spp=4, lit_spp=4)
+        cfg = SceneConfig(views=9, resolution=40, gt_faces=4000, spp=16, lit_spp=4)
         out[name] = (root / name, make_scene(name, root / name, cfg))
     return out
 
@@ -243,3 +243,22 @@ def test_cli_list_and_errors(capsys):
     assert all(name in out for name in ("band", "bumpy", "cup", "lit"))
     assert main(["make-scene", "nope", "/tmp/never"]) == 2
     assert "unknown scene" in capsys.readouterr().err
+
+
+def test_unlit_images_match_the_mesh_renderer(scene_dirs):
+    """The stored photos equal what MeshRenderer shows of the GT mesh (independent code)."""
+    from mitremesh.config import RenderConfig
+    from mitremesh.io.capture import load_capture
+    from mitremesh.io.meshes import load_mesh
+    from mitremesh.metrics import psnr
+    from mitremesh.render.renderer import MeshRenderer
+
+    path, _ = scene_dirs["band"]
+    cap = load_capture(path)
+    gt = load_mesh(path / "gt.ply")
+    r = MeshRenderer([v.camera for v in cap.views[:3]], RenderConfig(spp=16))
+    r.set_mesh(gt.positions, gt.faces, gt.colors)
+    for i in range(3):
+        out = r.render(i, channels=("rgb", "alpha"))
+        assert psnr(out["rgb"], cap.views[i].image) > 30
+        assert psnr(out["rgb"], cap.views[i].image, cap.views[i].mask) > 30
