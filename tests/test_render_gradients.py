@@ -27,11 +27,11 @@ def _renderer(spp_silhouette: int) -> MeshRenderer:
     return MeshRenderer([camera(RES)], RenderConfig(spp=8, spp_silhouette=spp_silhouette))
 
 
-def _check(r, scene, dv, dc, channels, h, rtol, fd_spp=1024):
+def _check(r, scene, dv, dc, channels, h, rtol, fd_spp=2048):
     v, f, c = scene
     w = {k: weights(RES)[k] for k in channels}
-    fd = finite_difference(r, v, f, c, dv, dc, h, w, spp=fd_spp, seeds=(0, 1))
-    ad, err = gradient(r, v, f, c, dv, dc, w)
+    fd = finite_difference(r, v, f, c, dv, dc, h, w, spp=fd_spp, seeds=(0, 1, 2))
+    ad, err = gradient(r, v, f, c, dv, dc, w, n_seeds=12)
     return fd, ad, err, abs(ad - fd) <= rtol * abs(fd)
 
 
@@ -41,23 +41,23 @@ CASES = [
         "translate_image_plane",
         lambda v: np.tile([1.0, 0, 0], (len(v), 1)),
         ("alpha", "rgb"),
-        4e-3,
-        0.06,
+        8e-3,
+        0.05,
     ),
     (
         "translate_view_axis",
         lambda v: np.tile([-0.1, -0.07, -1.0], (len(v), 1)),
         ("depth", "alpha"),
-        4e-3,
-        0.06,
+        8e-3,
+        0.05,
     ),
-    ("scale", lambda v: v.copy(), ("rgb", "alpha", "depth", "normal"), 4e-3, 0.06),
+    ("scale", lambda v: v.copy(), ("rgb", "alpha", "depth", "normal"), 8e-3, 0.05),
 ]
 
 
 @pytest.mark.parametrize("name,direction,channels,h,rtol", CASES, ids=[c[0] for c in CASES])
 def test_position_gradients_match_fd(scene, name, direction, channels, h, rtol):
-    r = _renderer(spp_silhouette=8)
+    r = _renderer(spp_silhouette=256)
     dv = direction(scene[0])
     fd, ad, err, ok = _check(r, scene, dv, np.zeros_like(dv), channels, h, rtol)
     assert ok, f"{name}: AD {ad:.3f} +- {err:.3f} vs FD {fd:.3f} (rtol {rtol})"
@@ -90,7 +90,7 @@ def test_silhouette_vertex_gradient_matches_fd():
     between front and back facing within the FD step."""
     v, f, c = sphere(1)
     cam = camera(RES)
-    r = _renderer(spp_silhouette=16)
+    r = _renderer(spp_silhouette=256)
     r.set_mesh(v, f, c)
     n = v / np.linalg.norm(v, axis=1, keepdims=True)
     view = cam.center - v

@@ -9,6 +9,8 @@ module does not import mitsuba. Every pass works on the same eight channels
 
 from __future__ import annotations
 
+import math
+
 from .. import backend
 
 #: Channel layout of every internal pass (each channel is a flat (H*W,) array).
@@ -214,38 +216,57 @@ def _define_class() -> type:  # noqa: C901 - one class body
             return values, pixel
 
         def _silhouette_distributions(self, scene, sensor):
-            """Per-view silhouette edges of the differentiated shapes, or None."""
+            """Per-view silhouette edges of the differentiated shapes, or None.
+
+            Returns:
+                (parts, shape distribution, total angular length of the edges in rad).
+            """
             shapes = scene.silhouette_shapes()
             if len(shapes) == 0:
                 return None
             viewpoint = mi.ScalarPoint3f(dr.slice(sensor.world_transform() @ mi.Point3f(0.0)))
-            parts, shape_weights = [], []
+            parts, shape_weights, angle = [], [], 0.0
             for shape in shapes:
                 indices, weights = shape.precompute_silhouette(viewpoint)
                 total = dr.sum(weights)[0] if dr.width(weights) > 0 else 0.0  # sync
                 if total > 0:
                     parts.append((shape, indices, mi.DiscreteDistribution(weights)))
                     shape_weights.append(shape.silhouette_sampling_weight())
+                    angle += float(total)
             if not parts:
                 return None
-            return parts, mi.DiscreteDistribution(mi.Float(shape_weights))
+            return parts, mi.DiscreteDistribution(mi.Float(shape_weights)), angle
 
-        def sample_silhouette(self, scene, sensor, seed, spp: int):
+        def sample_silhouette(self, scene, sensor, seed, spp=None, density=None, px_per_rad=None):
             """Projective samples on the primary silhouette.
+
+            The sample count is ``spp`` per image pixel (Mitsuba's convention), or, when
+            ``density`` is given, ``density`` per pixel of silhouette length (the edges'
+            angular length times ``px_per_rad``), rounded up to a power of two (>= 256)
+            so that only a few kernel sizes occur.
 
             Returns:
                 None when nothing is differentiated or no silhouette is in view, else
                 (delta, weight, pixel, motion, valid): ``delta`` the 8 channel jumps
-                (foreground - background), ``weight`` = Jacobian / (pdf * spp),
-                ``pixel`` the film pixel, ``motion`` the AD-attached normal velocity of
-                the silhouette point, ``valid`` the usable samples.
+                (foreground - background), ``weight`` = Jacobian / pdf / samples per
+                pixel, ``pixel`` the film pixel, ``motion`` the AD-attached normal
+                velocity of the silhouette point, ``valid`` the usable samples.
             """
             dists = self._silhouette_distributions(scene, sensor)
             if dists is None:
                 return None
-            parts, shape_distr = dists
-            sampler = self._sampler(sensor, seed ^ _SILHOUETTE_SEED, spp)
+            parts, shape_distr, angle = dists
             film_size = sensor.film().crop_size()
+            npix = int(film_size[0]) * int(film_size[1])
+            if density is None:
+                count = npix * int(spp)
+            else:
+                want = max(256.0, float(density) * angle * float(px_per_rad))
+                count = min(1 << math.ceil(math.log2(want)), npix * 64)
+            sampler = sensor.sampler().clone()
+            sampler.set_sample_count(1)
+            sampler.set_samples_per_wavefront(1)
+            sampler.seed(seed ^ _SILHOUETTE_SEED, count)
             with dr.suspend_grad():
                 origin = sensor.world_transform() @ mi.Point3f(0.0)
                 sample = sampler.next_2d()
@@ -292,7 +313,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 si_fg.p = ss.p
                 fg = self.shade(si_fg, valid, sensor)
                 delta = [f - b for f, b in zip(fg, bg)]
-                weight = dr.select(valid, jac * dr.rcp(ss.pdf) * (1.0 / spp), 0.0)
+                weight = dr.select(valid, jac * dr.rcp(ss.pdf) * (npix / count), 0.0)
                 px = dr.clip(mi.Int32(dr.floor(ds.uv.x)), 0, int(film_size[0]) - 1)
                 py = dr.clip(mi.Int32(dr.floor(ds.uv.y)), 0, int(film_size[1]) - 1)
                 pixel = mi.UInt32(py) * int(film_size[0]) + mi.UInt32(px)
@@ -315,7 +336,15 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 return [dr.block_sum(v, spp) * (1.0 / spp) for v in values]
 
         def backward_channels(
-            self, scene, sensor, grads, seed=0, spp: int = 1, spp_sil: int = 1, sil_seed=None
+            self,
+            scene,
+            sensor,
+            grads,
+            seed=0,
+            spp: int = 1,
+            spp_sil: float = 1,
+            sil_seed=None,
+            px_per_rad=None,
         ):
             """Accumulate parameter gradients for image gradients ``grads``.
 
@@ -324,6 +353,9 @@ def _define_class() -> type:  # noqa: C901 - one class body
                     (no gradient for that channel).
                 spp, spp_sil: interior and silhouette samples per pixel (0 = skip).
                 sil_seed: seed of the silhouette samples (default: ``seed``).
+                px_per_rad: when given, ``spp_sil`` counts silhouette samples per pixel
+                    of silhouette length instead of per image pixel (see
+                    ``sample_silhouette``); the focal length in pixels.
 
             The AD graph between the scene parameters and the mesh buffers (e.g. vertex
             normals) is kept, so several views can be differentiated per scene update.
@@ -344,9 +376,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                         loss = term if loss is None else loss + term
                 outputs.append(loss)
             if spp_sil > 0:
-                res = self.sample_silhouette(
-                    scene, sensor, seed if sil_seed is None else sil_seed, spp_sil
-                )
+                res = self._silhouette(scene, sensor, sil_seed, seed, spp_sil, px_per_rad)
                 if res is not None:
                     delta, weight, pixel, motion, valid = res
                     with dr.suspend_grad():
@@ -365,9 +395,20 @@ def _define_class() -> type:  # noqa: C901 - one class body
                     dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput
                 )
 
-        def forward_channels(self, scene, sensor, seed=0, spp: int = 1, spp_sil: int = 1):
+        def _silhouette(self, scene, sensor, sil_seed, seed, spp_sil, px_per_rad):
+            sil_seed = seed if sil_seed is None else sil_seed
+            if px_per_rad is None:
+                return self.sample_silhouette(scene, sensor, sil_seed, spp=spp_sil)
+            return self.sample_silhouette(
+                scene, sensor, sil_seed, density=spp_sil, px_per_rad=px_per_rad
+            )
+
+        def forward_channels(
+            self, scene, sensor, seed=0, spp: int = 1, spp_sil: float = 1, px_per_rad=None
+        ):
             """Forward-mode derivative image (8 Float of width H*W) for the gradients
-            set on the scene parameters with ``dr.set_grad``."""
+            set on the scene parameters with ``dr.set_grad`` (arguments as in
+            ``backward_channels``)."""
             self._check_differentiable(sensor)
             size = sensor.film().crop_size()
             npix = int(size[0]) * int(size[1])
@@ -378,7 +419,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                     dr.forward_to(*values, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
                     out = [dr.block_sum(dr.grad(v), spp) * (1.0 / spp) for v in values]
             if spp_sil > 0:
-                res = self.sample_silhouette(scene, sensor, seed, spp_sil)
+                res = self._silhouette(scene, sensor, None, seed, spp_sil, px_per_rad)
                 if res is not None:
                     delta, weight, pixel, motion, valid = res
                     with dr.resume_grad():

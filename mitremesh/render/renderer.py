@@ -185,10 +185,11 @@ class MeshRenderer:
             per_channel,
             seed=rseed,
             spp=spp,
-            spp_sil=int(self.cfg.spp_silhouette),
+            spp_sil=self.cfg.spp_silhouette,
             sil_seed=sil_seed,
+            px_per_rad=cam.fx,
         )
-        dr.eval()
+        dr.eval(dr.grad(self._scene.positions_var), dr.grad(self._scene.colors_var))  # sync
 
     def gradients(self, reset: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(V, 3) dL/dpositions and (V, 3) dL/dcolors accumulated since the last reset."""
