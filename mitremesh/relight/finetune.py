@@ -1,0 +1,255 @@
+"""Per-vertex material fitting by differentiable path tracing under a known light.
+
+One routine serves two uses (DESIGN §10):
+
+- **fine-tuning** transferred materials (~100 iterations), which filters transfer noise;
+- **estimation from scratch** when no R3DG cloud exists: albedo starts from the vertex
+  colours (or colours projected from the photos), rescaled so that a first render matches
+  the photos' brightness, roughness starts at 0.5.
+
+Each iteration renders a few photos' views with Mitsuba's ``prb`` integrator and a
+``principled`` BSDF reading the mesh attributes, back-propagates an L2/L1 image loss inside
+the masks to the attribute buffers, adds the gradient of a smoothness term
+``w · mean ‖L x‖²`` (uniform Laplacian L, computed in numpy), takes an ``mi.ad.Adam`` step
+and clamps the values to their valid ranges.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import RelightConfig
+from ..geometry import bbox_diagonal, uniform_laplacian
+from ..mesh import Mesh
+from .scene import MI_ATTRS, Envmap, MaterialScene, attribute_maps, material_arrays
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FitReport:
+    """Summary of a material fit.
+
+    Attributes:
+        iterations: iterations run.
+        losses: image loss per iteration.
+        seconds: wall time of the loop.
+        albedo_scale: brightness factor applied to the initial albedo (estimation only).
+    """
+
+    iterations: int = 0
+    losses: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+    albedo_scale: float = 1.0
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+def _check_views(views: Sequence, where: str) -> None:
+    if len(views) == 0:
+        raise ValueError(f"{where}: no photos to fit materials against")
+    for i, v in enumerate(views):
+        h, w = v.camera.height, v.camera.width
+        if v.image.shape[:2] != (h, w):
+            raise ValueError(
+                f"{where}: view {i} ({getattr(v, 'name', '')!r}) image is "
+                f"{v.image.shape[:2]}, its camera is {(h, w)}"
+            )
+
+
+def _photo_targets(mesh: Mesh, views: Sequence, srgb: bool) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per view (image (H,W,3) linear float32, weights (H,W,1) float32 in {0,1})."""
+    out = []
+    for v in views:
+        img = np.asarray(v.image, dtype=np.float64)[..., :3]
+        if srgb:
+            img = srgb_to_linear(img)
+        hit, _, _ = attribute_maps(mesh, v.camera, ())
+        mask = hit if v.mask is None else (np.asarray(v.mask, dtype=bool) & hit)
+        out.append((img.astype(np.float32), mask[..., None].astype(np.float32)))
+    return out
+
+
+def colors_from_photos(mesh: Mesh, views: Sequence, srgb: bool = False) -> np.ndarray:
+    """(V, 3) mean photo colour at each vertex over the views where it is visible.
+
+    Visibility: the vertex projects inside the image (and the mask) and its depth matches
+    the ray-cast depth at that pixel within 1% of the bounding-box diagonal. Vertices seen
+    by no view get the mean colour of the seen ones.
+    """
+    tol = 0.01 * bbox_diagonal(mesh.positions)
+    acc = np.zeros((mesh.V, 3))
+    cnt = np.zeros(mesh.V)
+    for v in views:
+        cam = v.camera
+        hit, _, depth = attribute_maps(mesh, cam, ())
+        uv, z = cam.project(mesh.positions)
+        i = np.floor(uv[:, 0]).astype(np.int64)
+        j = np.floor(uv[:, 1]).astype(np.int64)
+        inside = (i >= 0) & (i < cam.width) & (j >= 0) & (j < cam.height) & (z > 0)
+        ic, jc = np.clip(i, 0, cam.width - 1), np.clip(j, 0, cam.height - 1)
+        ok = inside & hit[jc, ic] & (np.abs(depth[jc, ic] - z) < tol)
+        if v.mask is not None:
+            ok &= np.asarray(v.mask, dtype=bool)[jc, ic]
+        img = np.asarray(v.image, dtype=np.float64)[..., :3]
+        if srgb:
+            img = srgb_to_linear(img)
+        acc[ok] += img[jc[ok], ic[ok]]
+        cnt[ok] += 1
+    seen = cnt > 0
+    if not seen.any():
+        raise ValueError("colors_from_photos: no vertex is visible in any photo")
+    col = np.where(seen[:, None], acc / np.maximum(cnt, 1)[:, None], acc[seen].sum(0) / cnt.sum())
+    return np.clip(col, 0, 1)
+
+
+def _ranges(cfg: RelightConfig) -> dict[str, tuple[float, float]]:
+    return {"base_color": (0.0, 1.0), "roughness": (cfg.min_roughness, 1.0), "metallic": (0.0, 1.0)}
+
+
+def fit_materials(
+    mesh: Mesh,
+    views: Sequence,
+    envmap: Envmap,
+    cfg: RelightConfig | None = None,
+    iterations: int | None = None,
+    variant: str | None = None,
+) -> tuple[Mesh, FitReport]:
+    """Optimize the mesh's ``base_color``/``roughness`` (and ``metallic``) against photos.
+
+    Args:
+        mesh: geometry plus initial materials (missing ones start at 0.5 / 0.5 / 0).
+        views: objects with ``camera`` (Camera), ``image`` (H, W, 3) and ``mask``
+            ((H, W) bool or None), e.g. ``Capture.views`` of the training set.
+        envmap: the known light the photos were taken under.
+        cfg: settings (default :class:`RelightConfig`).
+        iterations: overrides ``cfg.iterations``.
+
+    Returns:
+        (mesh copy with fitted material attributes, report).
+    """
+    import drjit as dr
+
+    cfg = cfg or RelightConfig()
+    n_iter = cfg.iterations if iterations is None else int(iterations)
+    _check_views(views, "fit_materials")
+    if cfg.loss not in ("l1", "l2"):
+        raise ValueError(f"RelightConfig.loss must be 'l1' or 'l2', got {cfg.loss!r}")
+    init = material_arrays(mesh)
+    work = mesh.copy()
+    for name, v in init.items():
+        work.set_attr(name, v)
+    names = ["base_color", "roughness"] + (["metallic"] if cfg.fit_metallic else [])
+    report = FitReport()
+    if n_iter <= 0:
+        return work, report
+
+    scene = MaterialScene(work, envmap, cfg.max_depth, variant)
+    mi = scene.mi
+    targets = [
+        (mi.TensorXf(img), mi.TensorXf(w), float(w.sum()))
+        for img, w in _photo_targets(work, views, cfg.photo_srgb)
+    ]
+    lap = uniform_laplacian(mesh.V, mesh.faces)
+    lap_t = lap.T.tocsr()
+    ranges = _ranges(cfg)
+    integrator = scene.integrator("prb")
+    opt = mi.ad.Adam(lr=cfg.lr)
+    for name in names:
+        opt[scene.key(name)] = scene.params[scene.key(name)]
+    scene.params.update(opt)
+    rng = np.random.default_rng(cfg.seed)
+    decay = (cfg.lr_final / cfg.lr) ** (1.0 / max(n_iter - 1, 1)) if cfg.lr > 0 else 1.0
+    per_iter = min(cfg.views_per_iter, len(views))
+    t0 = time.perf_counter()
+    for it in range(n_iter):
+        opt.set_learning_rate(cfg.lr * decay**it)
+        loss_sum = 0.0
+        for n, vi in enumerate(rng.choice(len(views), size=per_iter, replace=False)):
+            ref, w, count = targets[vi]
+            if count == 0:
+                continue
+            img = mi.render(
+                scene.scene,
+                scene.params,
+                sensor=scene.sensor(views[vi].camera, cfg.spp_train),
+                integrator=integrator,
+                seed=it * 1009 + n,
+                spp=cfg.spp_train,
+            )
+            diff = (dr.minimum(img, 1.0) - ref) * w
+            err = dr.abs(diff) if cfg.loss == "l1" else dr.square(diff)
+            loss = dr.sum(err, axis=None) / (3.0 * count * per_iter)
+            dr.backward(loss)
+            loss_sum += float(loss.array[0])  # sync
+        for name in names:
+            key = scene.key(name)
+            k = MI_ATTRS[name][1]
+            x = np.asarray(opt[key], dtype=np.float64).reshape(mesh.V, k)
+            g = np.asarray(dr.grad(opt[key]), dtype=np.float64).reshape(mesh.V, k)
+            if cfg.smooth_weight > 0:
+                g += (2.0 * cfg.smooth_weight / mesh.V) * (lap_t @ (lap @ x))
+            dr.set_grad(opt[key], mi.Float(g.astype(np.float32).ravel()))
+        opt.step()
+        for name in names:
+            key = scene.key(name)
+            opt[key] = dr.clip(opt[key], *ranges[name])
+        scene.params.update(opt)
+        report.losses.append(loss_sum)
+        if it % 25 == 0 or it == n_iter - 1:
+            log.info("material fit %d/%d: image loss %.5f", it + 1, n_iter, loss_sum)
+    report.iterations = n_iter
+    report.seconds = time.perf_counter() - t0
+    out = mesh.copy()
+    for name in MI_ATTRS:
+        k = MI_ATTRS[name][1]
+        value = np.asarray(scene.params[scene.key(name)], dtype=np.float64).reshape(mesh.V, k)
+        out.set_attr(name, value)
+    return out, report
+
+
+def estimate_materials(
+    mesh: Mesh,
+    views: Sequence,
+    envmap: Envmap,
+    cfg: RelightConfig | None = None,
+    variant: str | None = None,
+) -> tuple[Mesh, FitReport]:
+    """Materials from photos alone (no R3DG cloud), by :func:`fit_materials`.
+
+    Initial albedo: ``mesh.attrs["color"]`` when present, else :func:`colors_from_photos`;
+    it is multiplied by one brightness factor so that a render under ``envmap`` matches the
+    photos' mean inside the masks (vertex colours hold shaded radiance, not albedo).
+    Roughness starts at 0.5, metallic at 0. Runs ``cfg.estimate_iterations`` iterations.
+    """
+    cfg = cfg or RelightConfig()
+    _check_views(views, "estimate_materials")
+    color = mesh.attrs.get("color")
+    if color is None:
+        color = colors_from_photos(mesh, views, cfg.photo_srgb)
+    work = mesh.copy()
+    work.set_attr("base_color", np.clip(color, 0.02, 1.0))
+    work.set_attr("roughness", np.full((mesh.V, 1), 0.5))
+    work.set_attr("metallic", np.zeros((mesh.V, 1)))
+    scene = MaterialScene(work, envmap, cfg.max_depth, variant)
+    photo_sum = render_sum = 0.0
+    targets = _photo_targets(work, views, cfg.photo_srgb)
+    for v, (img, w) in list(zip(views, targets))[: max(1, min(4, len(views)))]:
+        render = scene.render(v.camera, spp=cfg.spp_train, seed=cfg.seed)
+        photo_sum += float((img * w).sum())
+        render_sum += float((np.minimum(render, 1.0) * w).sum())
+    scale = photo_sum / render_sum if render_sum > 0 else 1.0
+    scale = float(np.clip(scale, 0.1, 10.0))
+    work.set_attr("base_color", np.clip(work.attrs["base_color"] * scale, 0.0, 1.0))
+    log.info("estimating materials: initial albedo scaled by %.3f", scale)
+    out, report = fit_materials(work, views, envmap, cfg, cfg.estimate_iterations, variant)
+    report.albedo_scale = scale
+    return out, report
