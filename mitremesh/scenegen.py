@@ -27,7 +27,7 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,7 @@ from tqdm import tqdm
 from . import backend
 from .atomic import write_text_atomic
 from .backend import keys
+from .config import SceneConfig
 from .geometry import bbox_diagonal, bounding_box
 from .io.camera import Camera, orbit_cameras
 from .io.cameras import save_nerf
@@ -54,39 +55,6 @@ SHARED_ENVMAP = Path(os.environ.get("MITREMESH_SHARED_DATA", ROOT.parent / "shar
 #: Per-vertex material columns of the lit scene and the Mitsuba attributes they become.
 MATERIALS = {"base_color": 3, "roughness": 1, "metallic": 1}
 _MAX_RAYS = 1 << 21  # rays per reference-render pass (bounds memory)
-
-
-@dataclass
-class SceneConfig:
-    """Options of ``mitremesh make-scene``.
-
-    Attributes:
-        views: number of cameras (on rings at -20°, 15° and 45° elevation).
-        resolution: image width = height in pixels.
-        seed: seeds camera jitter and the initial mesh's error field.
-        gt_faces: face budget of the GT mesh (None = the object's default, 40k-60k).
-        spp: samples per pixel of the unlit reference renderer (rounded up to n×n).
-        lit_spp: samples per pixel of the path tracer (lit scene; multi-jittered, rounded
-            up to n×n).
-        max_depth: path length of the path tracer.
-        fov_deg: horizontal field of view.
-        held_out_every: every k-th view is held out for testing (3DGS convention: 8).
-        envmap: lit scene light: an EXR path, or None for ../shared/data/envmaps/envmap3.exr
-            when present and a generated sky otherwise.
-        background: RGB where no surface is hit (composited into the images).
-    """
-
-    views: int = 24
-    resolution: int = 256
-    seed: int = 0
-    gt_faces: int | None = None
-    spp: int = 16
-    lit_spp: int = 36
-    max_depth: int = 4
-    fov_deg: float = 40.0
-    held_out_every: int = 8
-    envmap: str | None = None
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 # ---------------------------------------------------------------------------------------

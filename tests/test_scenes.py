@@ -262,3 +262,46 @@ def test_unlit_images_match_the_mesh_renderer(scene_dirs):
         out = r.render(i, channels=("rgb", "alpha"))
         assert psnr(out["rgb"], cap.views[i].image) > 30
         assert psnr(out["rgb"], cap.views[i].image, cap.views[i].mask) > 30
+
+
+def test_cli_make_scene_with_background(tmp_path, capsys):
+    from mitremesh.cli import main
+    from mitremesh.io.images import read_raw
+
+    argv = ["make-scene", "band", str(tmp_path), "--views", "2", "--res", "24"]
+    argv += ["--gt-faces", "2000", "--spp", "4", "--background", "0.2", "0.4", "0.6"]
+    assert main(argv) == 0
+    assert "% of the diagonal" in capsys.readouterr().out
+    raw = read_raw(tmp_path / "images" / "view_001.png")
+    assert raw[0, 0, 3] == 0 and tuple(raw[0, 0, :3]) == (51, 102, 153)
+    meta = json.loads((tmp_path / "scene.json").read_text())
+    assert meta["background"] == [0.2, 0.4, 0.6] and meta["held_out"] == [0]
+
+
+def test_reference_render_chunking_is_invisible(mi, monkeypatch):
+    from mitremesh import scenegen
+    from mitremesh.io.camera import orbit_cameras
+    from mitremesh.mesh import Mesh
+
+    pos, faces = sdf_mesh(lambda p: np.linalg.norm(p, axis=1) - 0.5, -np.ones(3), np.ones(3), 0.1)
+    mesh = Mesh(pos, faces, {"color": 0.5 + 0.5 * pos})
+    scene = mi.load_dict({"type": "scene", "mesh": scenegen.mitsuba_mesh(mesh)})
+    cam = orbit_cameras(1, 2.5, 20, 16)[0]
+    full = scenegen.reference_render(scene, cam, {"vertex_color": 3}, spp=4)
+    monkeypatch.setattr(scenegen, "_MAX_RAYS", 20 * 4 * 3)  # 3 rows per pass
+    parts = scenegen.reference_render(scene, cam, {"vertex_color": 3}, spp=4)
+    assert np.array_equal(full[1], parts[1]) and full[1].sum() > 10
+    assert np.allclose(full[0]["vertex_color"], parts[0]["vertex_color"], atol=1e-6)
+
+
+def test_envmap_fallback_and_errors(mi, monkeypatch, tmp_path):
+    from mitremesh import scenegen
+
+    monkeypatch.setattr(scenegen, "SHARED_ENVMAP", tmp_path / "absent.exr")
+    env, source = scenegen.load_envmap(None)
+    assert "generated sky" in source and env.shape == (256, 512, 3)
+    assert np.isfinite(env).all() and env.min() >= 0
+    # brighter above the horizon than below, and a sun far brighter than the sky
+    assert env[:128].mean() > env[128:].mean() and env.max() > 10 * np.median(env)
+    with pytest.raises(FileNotFoundError):
+        scenegen.load_envmap(tmp_path / "missing.exr")

@@ -15,8 +15,10 @@ seed, ...); see scenes/README.md.
 from __future__ import annotations
 
 import argparse
+from dataclasses import fields
 from pathlib import Path
 
+from ..config import SceneConfig
 from ..errors import InputError
 
 NAME = "make-scene"
@@ -24,39 +26,39 @@ HELP = "render a procedural GT object + coarse initial mesh into a NeRF scene fo
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = SceneConfig()
     p.add_argument("name", nargs="?", help="scene name (see --list)")
     p.add_argument("out", nargs="?", type=Path, help="output folder")
     p.add_argument("--list", action="store_true", help="list the scenes and exit")
-    # defaults live in scenegen.SceneConfig (None = keep it); importing it here would make
-    # every CLI start load the scene generator
-    p.add_argument("--views", type=int, help="number of views (default 24)")
-    p.add_argument("--res", type=int, dest="resolution", help="image width = height (256)")
-    p.add_argument("--seed", type=int, help="camera jitter / initial mesh seed (0)")
+    p.add_argument("--views", type=int, default=d.views, help=f"number of views ({d.views})")
+    p.add_argument(
+        "--res",
+        type=int,
+        dest="resolution",
+        default=d.resolution,
+        help=f"image width = height ({d.resolution})",
+    )
+    p.add_argument("--seed", type=int, default=d.seed, help="camera jitter / initial mesh seed")
     p.add_argument("--gt-faces", type=int, help="GT face budget (default: per scene, 40k-60k)")
-    p.add_argument("--spp", type=int, help="samples per pixel of the unlit renders (16)")
-    p.add_argument("--lit-spp", type=int, help="path-tracer samples per pixel, lit scene (36)")
+    p.add_argument("--spp", type=int, default=d.spp, help=f"unlit samples per pixel ({d.spp})")
+    p.add_argument(
+        "--lit-spp", type=int, default=d.lit_spp, help=f"path-tracer spp, lit ({d.lit_spp})"
+    )
     p.add_argument("--envmap", type=str, help="light of the lit scene, an EXR file")
     p.add_argument(
         "--background",
         type=float,
         nargs=3,
+        default=d.background,
         metavar=("R", "G", "B"),
-        help="background colour composited into the images (0 0 0)",
+        help="background colour composited into the images (black)",
     )
-    p.add_argument("--held-out-every", type=int, help="hold out every k-th view, 0 = none (8)")
-
-
-_CONFIG_ARGS = (
-    "views",
-    "resolution",
-    "seed",
-    "gt_faces",
-    "spp",
-    "lit_spp",
-    "envmap",
-    "background",
-    "held_out_every",
-)
+    p.add_argument(
+        "--held-out-every",
+        type=int,
+        default=d.held_out_every,
+        help=f"hold out every k-th view, 0 = none ({d.held_out_every})",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,11 +73,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("make-scene needs NAME and OUT (or --list)")
     if args.name not in OBJECTS:
         raise InputError(f"unknown scene {args.name!r}; known: {', '.join(OBJECTS)}")
-    from ..scenegen import SceneConfig, make_scene
+    from ..scenegen import make_scene
 
-    given = {k: getattr(args, k) for k in _CONFIG_ARGS if getattr(args, k) is not None}
-    if "background" in given:
-        given["background"] = tuple(given["background"])
+    given = {f.name: getattr(args, f.name) for f in fields(SceneConfig) if hasattr(args, f.name)}
+    given["background"] = tuple(given["background"])
     cfg = SceneConfig(**given)
     meta = make_scene(args.name, args.out, cfg)
     print(
