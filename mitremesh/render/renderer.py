@@ -21,7 +21,7 @@ from .. import backend
 from ..config import RenderConfig
 from ..io.camera import Camera
 from . import integrator as _integrator
-from .scene import MeshScene
+from .scene import MeshScene, to_drjit
 from .sensors import sensor_dict
 
 log = logging.getLogger(__name__)
@@ -177,7 +177,7 @@ class MeshRenderer:
             if name == "normal" and self.integrator.normal_space == "camera":
                 g = g * _MI_TO_CV.astype(np.float32)
             for k, i in enumerate(idx):
-                per_channel[i] = mi.Float(np.ascontiguousarray(g[..., k]).ravel())
+                per_channel[i] = to_drjit(mi.Float, g[..., k], np.float32)
         sil_seed = (rseed * 1_000_003 + int(seed)) & 0xFFFFFFFF
         self.integrator.backward_channels(
             self._scene.scene,

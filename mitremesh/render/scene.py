@@ -84,6 +84,23 @@ def pad_mesh(
     return pos.ravel(), fac.ravel(), col.ravel()
 
 
+def to_drjit(cls, array: np.ndarray, dtype) -> object:
+    """Copy ``array`` (flattened, as ``dtype``) into a 64-byte aligned buffer and wrap it
+    as the Dr.Jit type ``cls``.
+
+    Dr.Jit maps numpy memory without copying and specializes kernels on the pointer
+    alignment, so arrays of varying alignment would compile new kernels; the copy also
+    keeps the caller's array from aliasing renderer state.
+    """
+    a = np.asarray(array, dtype=dtype).ravel()
+    slack = 64 // a.itemsize
+    buf = np.empty(a.size + slack, dtype=dtype)
+    off = (-buf.ctypes.data % 64) // a.itemsize
+    out = buf[off : off + a.size]
+    out[...] = a
+    return cls(out)
+
+
 def check_mesh_arrays(
     positions: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -179,9 +196,9 @@ class MeshScene:
             log.debug("mesh capacity -> %d vertices, %d faces", vcap, fcap)
         pos, fac, col = pad_mesh(positions, faces, colors, vcap, fcap)
         p = self.params
-        p[self._k_pos] = mi.Float(pos)
-        p[self._k_faces] = mi.UInt32(fac)
-        p[self._k_color] = mi.Float(col)
+        p[self._k_pos] = to_drjit(mi.Float, pos, np.float32)
+        p[self._k_faces] = to_drjit(mi.UInt32, fac, np.uint32)
+        p[self._k_color] = to_drjit(mi.Float, col, np.float32)
         if requires_grad:
             dr.enable_grad(p[self._k_pos])
             dr.enable_grad(p[self._k_color])
@@ -199,7 +216,7 @@ class MeshScene:
             raise ValueError(f"colors: expected shape ({self.n_vertices}, 3), got {colors.shape}")
         col = np.zeros((self.vertex_capacity, 3), np.float32)
         col[: self.n_vertices] = colors
-        self.params[self._k_color] = self.mi.Float(col.ravel())
+        self.params[self._k_color] = to_drjit(self.mi.Float, col, np.float32)
         if self.requires_grad:
             dr.enable_grad(self.params[self._k_color])
         self.params.update()

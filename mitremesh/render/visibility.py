@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..io.camera import Camera
-from .scene import MeshScene
+from .scene import MeshScene, to_drjit
 
 #: Occlusion rays stop this fraction of the camera-vertex distance before the vertex, so
 #: that the vertex's own incident faces do not count as occluders.
@@ -58,7 +58,8 @@ def vertex_visibility(mesh: MeshScene, camera: Camera, eps: float = VISIBILITY_E
 
     n_v = mesh.n_vertices
     with dr.suspend_grad():
-        pos = dr.detach(mesh.positions_var).numpy().reshape(-1, 3)  # (Vc, 3) float32
+        pos_var = dr.detach(mesh.positions_var)
+        pos = pos_var.numpy().reshape(-1, 3)  # (Vc, 3) float32
     uv, z = camera.project(pos.astype(np.float64))
     inside = (
         (z > camera.near)
@@ -68,18 +69,15 @@ def vertex_visibility(mesh: MeshScene, camera: Camera, eps: float = VISIBILITY_E
         & (uv[:, 1] < camera.height)
     )
     inside[n_v:] = False
-    o = camera.center
-    d = pos - o
-    dist = np.linalg.norm(d, axis=1)
-    dist = np.where(dist > 0, dist, 1.0)
-    d = d / dist[:, None]
     with dr.suspend_grad():
-        ray = mi.Ray3f(
-            mi.Point3f(*[mi.Float(np.full(len(pos), o[k], np.float32)) for k in range(3)]),
-            mi.Vector3f(*[mi.Float(d[:, k].astype(np.float32)) for k in range(3)]),
-        )
-        ray.maxt = mi.Float((dist * (1.0 - eps)).astype(np.float32))
-        active = mi.Bool(inside)
-        blocked = mesh.scene.ray_test(ray, active)
+        # The camera centre is opaque so that a new camera compiles no new kernel.
+        o = mi.Point3f(*[dr.opaque(mi.Float, float(c)) for c in camera.center])
+        idx = dr.arange(mi.UInt32, len(pos))
+        p = dr.gather(mi.Point3f, pos_var, idx)
+        d = p - o
+        dist = dr.norm(d)
+        ray = mi.Ray3f(o, d / dr.maximum(dist, 1e-30))
+        ray.maxt = dist * (1.0 - eps)
+        blocked = mesh.scene.ray_test(ray, to_drjit(mi.Bool, inside, np.bool_))
         dr.eval(blocked)  # sync
     return (inside & ~blocked.numpy())[:n_v]
