@@ -238,6 +238,9 @@ class RefineConfig:
         downscale: image downscale factor applied on load.
         checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
         seed: seed of view sampling and remeshing.
+        deterministic: run Dr.Jit single-threaded so that a run, and a run resumed from a
+            checkpoint, repeat bit for bit (multi-threaded atomic gradient sums vary in
+            their last bits). Costs speed on machines with many cores.
     """
 
     iterations: int = 300
@@ -252,6 +255,7 @@ class RefineConfig:
     downscale: float = 1.0
     checkpoint_every: int = 100
     seed: int = 0
+    deterministic: bool = False
     render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
     remesh: RemeshConfig = dataclasses.field(default_factory=RemeshConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
@@ -349,6 +353,8 @@ class RelightConfig:
             (filters transfer noise; relative to the image loss, both as means).
         fit_metallic: optimize metallic too (R3DG has none; off keeps it as transferred).
         min_roughness: lower clamp of roughness while fitting.
+        average_from: the fit returns the mean of the iterates from this fraction of the
+            run on (Polyak averaging against Monte-Carlo gradient noise; 1.0 = last iterate).
         knn: neighbours of the k-NN transfer.
         normal_cos: minimum normal agreement (cosine) of the k-NN transfer.
         envmap_convention: "r3dg" (z-up lat-long lookup of R3DG) or "mitsuba" (y-up).
@@ -369,6 +375,7 @@ class RelightConfig:
     smooth_weight: float = 1.0
     fit_metallic: bool = False
     min_roughness: float = 0.05
+    average_from: float = 0.5
     knn: int = 8
     normal_cos: float = 0.5
     envmap_convention: str = "r3dg"

@@ -81,3 +81,30 @@ def ensure(variant: str | None = None):
         register(name, lambda props, _cls=cls: _cls(props))
         _REGISTERED.add(key)
     return mi
+
+
+class single_threaded:
+    """Context manager: run Dr.Jit kernels on one thread (bit-for-bit reproducible).
+
+    Gradients are accumulated with atomic float additions; with several threads their
+    order, and so the last bits of the sums, vary from run to run. One thread fixes it.
+    """
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled
+        self._saved = None
+
+    def __enter__(self):
+        if self.enabled:
+            import drjit as dr
+
+            self._saved = dr.thread_count()
+            dr.set_thread_count(1)
+        return self
+
+    def __exit__(self, *exc):
+        if self._saved is not None:
+            import drjit as dr
+
+            dr.set_thread_count(self._saved)
+        return False

@@ -31,6 +31,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     cfg.add_argument("--iterations", type=int, help="override the number of steps")
     cfg.add_argument("--downscale", type=float, help="image downscale factor on load")
     cfg.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    cfg.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="single-threaded Dr.Jit: runs and resumed runs repeat bit for bit",
+    )
     abl = p.add_argument_group("ablations")
     abl.add_argument("--no-rgb", action="store_true", help="no photometric loss")
     abl.add_argument("--no-geo", action="store_true", help="no pseudo-GT depth/normal loss")
@@ -48,6 +53,8 @@ def build_config(args):
         cfg.iterations = args.iterations
     if args.downscale is not None:
         cfg.downscale = args.downscale
+    if args.deterministic:
+        cfg.deterministic = True
     if args.no_rgb:
         cfg.loss.w_rgb = 0.0
     if args.no_geo:

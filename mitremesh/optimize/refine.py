@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .. import backend
 from ..config import RefineConfig
 from ..geometry import bbox_diagonal, mean_edge_length
 from ..mesh import Mesh
@@ -72,15 +73,7 @@ def prepare_initial(capture, mesh: Mesh, renderer: MeshRenderer, train_ids, spp:
     return mesh
 
 
-def refine(
-    capture,
-    mesh: Mesh,
-    cfg: RefineConfig | None = None,
-    out_dir: str | Path | None = None,
-    resume: bool = False,
-    progress: bool = True,
-    renderer: MeshRenderer | None = None,
-) -> RefineResult:
+def refine(capture, mesh: Mesh, cfg: RefineConfig | None = None, **kwargs) -> RefineResult:
     """Refine ``mesh`` against the photos of ``capture``.
 
     Args:
@@ -96,6 +89,19 @@ def refine(
         A :class:`RefineResult`.
     """
     cfg = cfg or RefineConfig()
+    with backend.single_threaded(cfg.deterministic):
+        return _refine(capture, mesh, cfg, **kwargs)
+
+
+def _refine(
+    capture,
+    mesh: Mesh,
+    cfg: RefineConfig | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    renderer: MeshRenderer | None = None,
+) -> RefineResult:
     timer = _Timer()
     train_ids = list(capture.train_ids)
     if not train_ids:

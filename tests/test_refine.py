@@ -1,0 +1,200 @@
+"""End-to-end refinement on a small generated scene: improvement, resume, CLI, Ctrl-C."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mitremesh import config
+from mitremesh.config import ConfigError, RefineConfig
+
+
+@pytest.fixture(scope="module")
+def band_scene(tmp_path_factory):
+    from mitremesh.scenegen import SceneConfig, make_scene
+
+    out = tmp_path_factory.mktemp("band")
+    meta = make_scene("band", out, SceneConfig(views=24, resolution=64, spp=4))
+    return out, meta
+
+
+@pytest.fixture(scope="module")
+def loaded(band_scene, mi):
+    from mitremesh.io.capture import load_capture
+    from mitremesh.io.meshes import load_mesh
+    from mitremesh.render.renderer import MeshRenderer
+
+    out, meta = band_scene
+    cap = load_capture(out)
+    init = load_mesh(out / meta["init_mesh"])
+    gt = load_mesh(out / meta["gt_mesh"])
+    renderer = MeshRenderer([v.camera for v in cap.views])
+    return cap, init, gt, renderer
+
+
+def _small_cfg(iterations: int) -> RefineConfig:
+    cfg = config.preset("fast")
+    cfg.iterations = iterations
+    cfg.remesh_every = 8
+    cfg.checkpoint_every = 0
+    cfg.deterministic = True
+    return cfg
+
+
+def test_config_toml_round_trip(tmp_path):
+    cfg = config.preset("dtu")
+    cfg.loss.w_geo = 0.0
+    config.save(cfg, tmp_path / "c.toml")
+    assert config.load(RefineConfig, tmp_path / "c.toml") == cfg
+    (tmp_path / "bad.toml").write_text("[loss]\nw_rgbb = 1.0\n")
+    with pytest.raises(ConfigError, match="w_rgbb"):
+        config.load(RefineConfig, tmp_path / "bad.toml")
+
+
+def test_refinement_improves_chamfer_and_psnr(loaded):
+    from mitremesh.metrics import chamfer
+    from mitremesh.optimize.refine import refine
+    from mitremesh.optimize.report import render_metrics
+
+    cap, init, gt, renderer = loaded
+    cfg = _small_cfg(80)
+    res = refine(cap, init, cfg, progress=False, renderer=renderer)
+    cd0, cd1 = chamfer(res.initial, gt)["mean"], chamfer(res.mesh, gt)["mean"]
+    m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids)
+    m1, _ = render_metrics(renderer, cap, res.mesh.with_attrs(["color"]), cap.test_ids)
+    print(
+        f"chamfer {cd0:.4f} -> {cd1:.4f}; masked PSNR {m0['psnr_masked']:.2f} -> "
+        f"{m1['psnr_masked']:.2f}"
+    )
+    assert cd1 < 0.8 * cd0
+    assert m1["psnr_masked"] > m0["psnr_masked"] + 1.5
+    # every optimizer column still aligned with the positions after remeshing
+    for name, col in res.mesh.attrs.items():
+        assert col.shape[0] == res.mesh.V, name
+    assert res.stats["remesh"], "remeshing ran"
+    for key in ("render", "backward", "optimizer", "remesh", "scene_update"):
+        assert res.stats["seconds"][key] > 0
+
+
+def test_resume_is_bit_for_bit(loaded, tmp_path):
+    from mitremesh.optimize.refine import refine
+
+    cap, init, _, renderer = loaded
+    full = refine(
+        cap, init, _small_cfg(20), out_dir=tmp_path / "a", progress=False, renderer=renderer
+    )
+    refine(cap, init, _small_cfg(10), out_dir=tmp_path / "b", progress=False, renderer=renderer)
+    resumed = refine(
+        cap,
+        init,
+        _small_cfg(20),
+        out_dir=tmp_path / "b",
+        resume=True,
+        progress=False,
+        renderer=renderer,
+    )
+    assert resumed.mesh.V == full.mesh.V
+    np.testing.assert_array_equal(resumed.mesh.positions, full.mesh.positions)
+    np.testing.assert_array_equal(resumed.mesh.attrs["color"], full.mesh.attrs["color"])
+    assert [s["total"] for s in resumed.stats["steps"]] == [s["total"] for s in full.stats["steps"]]
+
+
+def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypatch):
+    from mitremesh.optimize.checkpoint import load_checkpoint
+    from mitremesh.optimize.refine import refine
+
+    cap, init, _, renderer = loaded
+    full = refine(cap, init, _small_cfg(12), progress=False, renderer=renderer)
+    calls = {"n": 0}
+    real = renderer.render
+
+    def interrupting(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 7:  # in step 7 (pseudo-GT renders are not counted: w_geo renders first)
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    cfg = _small_cfg(12)
+    cfg.loss.w_geo = 0.0
+    full = refine(cap, init, cfg, progress=False, renderer=renderer)
+    monkeypatch.setattr(renderer, "render", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        refine(cap, init, cfg, out_dir=tmp_path, progress=False, renderer=renderer)
+    monkeypatch.setattr(renderer, "render", real)
+    _, step, _ = load_checkpoint(tmp_path / "checkpoint.npz")
+    assert step == 6
+    resumed = refine(
+        cap, init, cfg, out_dir=tmp_path, resume=True, progress=False, renderer=renderer
+    )
+    np.testing.assert_array_equal(resumed.mesh.positions, full.mesh.positions)
+
+
+def test_cli_refine_writes_outputs_and_keeps_input(band_scene, tmp_path):
+    out, meta = band_scene
+    init = out / meta["init_mesh"]
+    digest = hashlib.sha256(init.read_bytes()).hexdigest()
+    run = tmp_path / "run"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mitremesh",
+            "refine",
+            "--capture",
+            str(out),
+            "--mesh",
+            str(init),
+            "--gt",
+            str(out / meta["gt_mesh"]),
+            "--out",
+            str(run),
+            "--preset",
+            "fast",
+            "--iterations",
+            "6",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    for name in (
+        "refined.ply",
+        "stats.json",
+        "config.toml",
+        "before_after.png",
+        "loss.png",
+        "checkpoint.npz",
+    ):
+        assert (run / name).is_file(), name
+    stats = json.loads((run / "stats.json").read_text())
+    assert {"cd_init", "cd_refined", "psnr_init", "psnr_refined"} <= set(stats["summary"])
+    assert hashlib.sha256(init.read_bytes()).hexdigest() == digest
+    # refusing to write over the input
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mitremesh",
+            "refine",
+            "--capture",
+            str(out),
+            "--mesh",
+            str(run / "refined.ply"),
+            "--out",
+            str(run),
+            "--iterations",
+            "1",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 2 and "overwrite" in r.stderr
