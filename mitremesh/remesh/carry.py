@@ -28,7 +28,7 @@ def carry_column(values: np.ndarray, parents: np.ndarray, rule: str = "mean") ->
     """
     values = np.asarray(values)
     a, b = parents[:, 0], parents[:, 1]
-    out = values[a]
+    out = np.take(values, a, axis=0)  # faster than values[a] for 2-D arrays
     merged = np.flatnonzero(a != b)
     if len(merged):
         out[merged] = merge_columns(values, a[merged], b[merged], rule)

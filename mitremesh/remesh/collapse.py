@@ -22,50 +22,39 @@ from .carry import Step, carry_mesh, identity_parents
 from .ranks import select_independent
 from .thresholds import as_vertex_array, edge_mean
 from .topology import Topology, build_topology
+from .vec import lengths, norm, soa, triangle_normals
 
 
-def vertex_normal_sums(
-    positions: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None
-) -> np.ndarray:
-    """(V, 3) sums of the area-weighted normals of the faces around each vertex.
-
-    Args:
-        positions: (V, 3); faces: (F, 3).
-        face_normals: (F, 3) unnormalized face normals, when already computed.
-    """
-    fn = face_normal_vectors(positions, faces) if face_normals is None else face_normals
-    V = positions.shape[0]  # noqa: N806
-    out = np.zeros((V, 3))
-    for k in range(3):
-        for corner in range(3):
-            out[:, k] += np.bincount(faces[:, corner], fn[:, k], minlength=V)
+def vertex_normal_sums(faces: np.ndarray, face_normals: np.ndarray, num_vertices: int):
+    """(3, V) sums of the (3, F) unnormalized face normals around each vertex."""
+    out = np.zeros((3, num_vertices))
+    for corner in range(3):
+        idx = faces[:, corner]
+        for k in range(3):
+            out[k] += np.bincount(idx, face_normals[k], minlength=num_vertices)
     return out
-
-
-def face_normal_vectors(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) unnormalized face normals (length = 2·area)."""
-    p0, p1, p2 = (positions[faces[:, i]] for i in range(3))
-    return np.cross(p1 - p0, p2 - p0)
 
 
 def common_neighbor_count(topo: Topology, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(N,) number of vertices adjacent to both ``a[i]`` and ``b[i]`` (N,) int64."""
     V = topo.num_vertices  # noqa: N806
-    e = topo.edges
-    src = np.concatenate([e[:, 0], e[:, 1]])
-    dst = np.concatenate([e[:, 1], e[:, 0]])
-    order = np.argsort(src, kind="stable")
-    nbr = dst[order]  # (2E,) CSR column indices
-    rowptr = np.zeros(V + 1, dtype=np.int64)
-    np.cumsum(topo.valence, out=rowptr[1:])
     # expand the endpoint with the smaller valence, look the other one up
     swap = topo.valence[a] > topo.valence[b]
     u, w = np.where(swap, b, a), np.where(swap, a, b)
+    need = np.zeros(V, dtype=bool)
+    need[u] = True
+    e = topo.edges
+    src = np.concatenate([e[:, 0], e[:, 1]])  # directed edges ...
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    keep = np.flatnonzero(need[src])  # ... leaving the expanded vertices only
+    order = np.argsort(src[keep], kind="stable")
+    src, nbr = src[keep][order], dst[keep][order]  # CSR rows of the needed vertices
+    start = np.searchsorted(src, u)
     n = topo.valence[u]
     total = int(n.sum())
     owner = np.repeat(np.arange(len(u)), n)  # (total,) candidate of each probe
     local = np.arange(total) - np.repeat(np.cumsum(n) - n, n)
-    x = nbr[rowptr[u][owner] + local]  # (total,) neighbours of u
+    x = nbr[start[owner] + local]  # (total,) neighbours of u
     found = topo.find(w[owner], x) >= 0
     return np.bincount(owner, weights=found, minlength=len(u)).astype(np.int64)
 
@@ -82,17 +71,18 @@ def collapse_candidates(
     Returns:
         cand: (C,) int64 edge indices; priority: (C,) float64.
     """
-    P, F = mesh.positions, mesh.faces  # noqa: N806
+    F = mesh.faces  # noqa: N806
+    xyz = soa(mesh.positions)
     edges = topo.edges
-    length = np.linalg.norm(P[edges[:, 0]] - P[edges[:, 1]], axis=1)  # (E,)
+    length = lengths(xyz, edges[:, 0], edges[:, 1])  # (E,)
     lo_e = edge_mean(lo, edges)
 
-    fn = face_normal_vectors(P, F)  # (F, 3)
-    vn = vertex_normal_sums(P, F, fn)
-    folded = np.einsum("ij,ij->i", fn, vn[F[:, 0]] + vn[F[:, 1]] + vn[F[:, 2]]) < 0
-    area = 0.5 * np.linalg.norm(fn, axis=1)
-    lo_f = (lo[F[:, 0]] + lo[F[:, 1]] + lo[F[:, 2]]) / 3.0
-    flagged = np.flatnonzero(folded | (area < 0.5 * lo_f**2))
+    f0, f1, f2 = F[:, 0].copy(), F[:, 1].copy(), F[:, 2].copy()
+    fn = triangle_normals(xyz, f0, f1, f2)  # (3, F)
+    vn = vertex_normal_sums(F, fn, mesh.V)  # (3, V)
+    folded = sum(fn[k] * (vn[k][f0] + vn[k][f1] + vn[k][f2]) for k in range(3)) < 0
+    lo_f = (lo[f0] + lo[f1] + lo[f2]) / 3.0
+    flagged = np.flatnonzero(folded | (0.5 * norm(fn) < 0.5 * lo_f**2))
     fe = topo.face_edges[flagged]  # (k, 3)
     pick = np.argmin(length[fe], axis=1)
     rand = rng.random(len(flagged)) >= shortest_prob

@@ -17,11 +17,12 @@ from ..mesh import Mesh
 from .carry import Step, identity_parents
 from .ranks import select_independent
 from .topology import Topology, build_topology
+from .vec import dot, norm, soa, triangle_normals
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=1, keepdims=True)
-    return v / np.maximum(n, 1e-300)
+def unit(v: np.ndarray) -> np.ndarray:
+    """(3, N) vectors scaled to unit length (zero vectors stay zero)."""
+    return v / np.maximum(norm(v), 1e-300)
 
 
 def flip_candidates(mesh: Mesh, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -42,19 +43,16 @@ def flip_candidates(mesh: Mesh, topo: Topology) -> tuple[np.ndarray, np.ndarray,
     gain = 2 * (dev[a] + dev[b] - dev[c] - dev[d]) - 4
     sel = np.flatnonzero(gain > 0)
     a, b, c, d, cand, gain = a[sel], b[sel], c[sel], d[sel], interior[sel], gain[sel]
-    h0, h1 = h0[sel], h1[sel]
+    h0 = h0[sel]
     # the second face must run b -> a (consistent orientation) and c, d must differ
     ok = (topo.half_start(h0 + 1 - 3 * (h0 % 3 == 2)) == b) & (c != d)
     ok &= (val[a] >= np.where(bv[a], 3, 4)) & (val[b] >= np.where(bv[b], 3, 4))
     ok &= topo.find(c, d) < 0
-    n1 = _unit(np.cross(P[b] - P[a], P[c] - P[a]))
-    n2 = _unit(np.cross(P[a] - P[b], P[d] - P[b]))
-    m1 = _unit(np.cross(P[d] - P[a], P[c] - P[a]))
-    m2 = _unit(np.cross(P[b] - P[d], P[c] - P[d]))
-
-    def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return np.einsum("ij,ij->i", x, y)
-
+    xyz = soa(P)
+    n1 = unit(triangle_normals(xyz, a, b, c))  # (3, C) the old pair ...
+    n2 = unit(triangle_normals(xyz, b, a, d))
+    m1 = unit(triangle_normals(xyz, a, d, c))  # ... and the new one
+    m2 = unit(triangle_normals(xyz, d, b, c))
     for new in (m1, m2):
         ok &= (dot(new, n1) > 0) & (dot(new, n2) > 0)
     ok &= dot(m1, m2) > 0

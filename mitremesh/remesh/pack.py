@@ -33,9 +33,9 @@ def pack(mesh: Mesh) -> Step:
     new_index = np.full(mesh.V, -1, dtype=np.int64)
     new_index[kept] = np.arange(len(kept))
     out = Mesh(
-        mesh.positions[kept],
+        np.take(mesh.positions, kept, axis=0),
         new_index[faces],
-        {k: v[kept] for k, v in mesh.attrs.items()},
+        {k: np.take(v, kept, axis=0) for k, v in mesh.attrs.items()},
         dict(mesh.rules),
     )
     return Step(out, parents, int(mesh.V - len(kept)))

@@ -49,6 +49,10 @@ def select_independent(
         return chosen
     rank = unique_ranks(priority, rng)
     alive = np.ones(C, dtype=bool)
+    if edges is not None:  # only edges at candidate vertices carry ranks or blocks
+        touched = np.zeros(num_vertices, dtype=bool)
+        touched[members.ravel()] = True
+        edges = edges[touched[edges[:, 0]] | touched[edges[:, 1]]]
     for _ in range(max(int(rounds), 1)):
         live = np.flatnonzero(alive)
         if len(live) == 0:

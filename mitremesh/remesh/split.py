@@ -13,6 +13,7 @@ from ..mesh import Mesh
 from .carry import Step, carry_mesh, identity_parents
 from .thresholds import as_vertex_array, edge_mean
 from .topology import Topology, build_topology
+from .vec import lengths, soa
 
 
 def _rotate(rows: np.ndarray, shift: np.ndarray) -> np.ndarray:
@@ -36,8 +37,11 @@ def split_faces(
         (F', 3) int64 faces, unsplit ones first, orientation kept.
     """
     is_split = face_mid >= 0
-    nsplit = is_split.sum(axis=1)
-    out = [faces[nsplit == 0]]
+    nsplit = is_split[:, 0].astype(np.int8) + is_split[:, 1] + is_split[:, 2]
+    out = [np.compress(nsplit == 0, faces, axis=0)]
+    touched = np.flatnonzero(nsplit)
+    faces, face_mid, is_split = faces[touched], face_mid[touched], is_split[touched]
+    nsplit = nsplit[touched]
 
     one = np.flatnonzero(nsplit == 1)
     if len(one):
@@ -99,7 +103,7 @@ def split_edges(
     topo = build_topology(mesh.faces, V) if topology is None else topology
     edges = topo.edges
     P = mesh.positions  # noqa: N806
-    length = np.linalg.norm(P[edges[:, 0]] - P[edges[:, 1]], axis=1)
+    length = lengths(soa(P), edges[:, 0], edges[:, 1])
     ratio = length / np.maximum(edge_mean(hi, edges), 1e-300)
     idx = np.flatnonzero(ratio > 1.0)
     if max_new is not None and len(idx) > max(int(max_new), 0):

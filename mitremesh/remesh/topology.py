@@ -22,7 +22,7 @@ class Topology:
         faces: (F, 3) int64 the faces the maps describe.
         num_vertices: V.
         edges: (E, 2) int64 unique undirected edges, ``edges[:, 0] < edges[:, 1]``,
-            sorted by key ``e0 * V + e1``.
+            sorted by key ``e0 * V + e1`` (stored column-major).
         keys: (E,) int64 sorted edge keys ``e0 * V + e1`` (for :meth:`find`).
         face_edges: (F, 3) int64 edge index of half-edge ``i`` (corner i -> i+1) of each face.
         edge_halves: (E, 2) int64 the first two half-edge ids ``3 f + i`` of each edge
@@ -143,7 +143,7 @@ def build_topology(faces: np.ndarray, num_vertices: int | None = None) -> Topolo
     np.not_equal(skey[1:], skey[:-1], out=start[1:])
     first = np.flatnonzero(start)  # (E,) position of each edge's first half-edge
     count = np.diff(first, append=H)  # (E,)
-    group = np.cumsum(start, dtype=np.int64)
+    group = np.cumsum(start, dtype=np.int64 if H >= 2**31 else np.int32)
     group -= 1  # (3F,) edge id of each sorted half-edge
     face_edges = np.empty(H, dtype=np.int64)
     face_edges[order] = group
@@ -152,12 +152,15 @@ def build_topology(faces: np.ndarray, num_vertices: int | None = None) -> Topolo
     second = order[np.minimum(first + 1, max(H - 1, 0))]
     halves[:, 1] = np.where(count >= 2, second, -1)
     keys = skey[first]
-    edges = np.empty((len(first), 2), dtype=np.int64)  # (E, 2), e0 < e1
+    # (E, 2), e0 < e1, column-major so that edges[:, 0] and edges[:, 1] are contiguous
+    edges = np.empty((2, len(first)), dtype=np.int64).T
     edges[:, 0] = lo[halves[:, 0]]
-    edges[:, 1] = src[halves[:, 0]] + dst[halves[:, 0]] - edges[:, 0]
-    valence = np.bincount(edges.ravel(), minlength=V)
+    edges[:, 1] = keys - edges[:, 0] * max(V, 1)
+    valence = np.bincount(edges[:, 0], minlength=V) + np.bincount(edges[:, 1], minlength=V)
     boundary_vertex = np.zeros(V, dtype=bool)
-    boundary_vertex[edges[count == 1].ravel()] = True
+    border = np.flatnonzero(count == 1)
+    boundary_vertex[edges[border, 0]] = True
+    boundary_vertex[edges[border, 1]] = True
     return Topology(
         faces=faces,
         num_vertices=V,
