@@ -330,7 +330,7 @@ class InitConfig:
     depth_is_ray_distance: bool = False
     hull_min_views: float = 0.5
     color: str = "photos"
-    gaussian_spp: int = 16
+    gaussian_spp: int = 4
     gaussian_alpha: float = 0.5
     gaussian_depth: str = "median"
 
@@ -415,3 +415,80 @@ class SceneConfig:
     held_out_every: int = 8
     envmap: str | None = None
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass
+class DTUConfig:
+    """The DTU evaluation protocol (``mitremesh.evaluate.dtu``); lengths in millimetres.
+
+    Attributes:
+        downsample: point density of the reconstruction: the mesh is sampled densely and
+            thinned so that no two kept points are closer than this (0.2 mm).
+        max_dist: distances of this size or more are left out of both means (20 mm).
+        patch: margin around the ObsMask bounding box inside which reconstruction points
+            count for completeness (the official script's 60 mm; its upper bound uses
+            twice the margin, as that script does).
+        mask_dilation: radius in pixels of the disk that dilates each view's mask before
+            culling, at an image width of ``dilation_width`` (scaled to the actual width).
+        dilation_width: image width at which ``mask_dilation`` holds (DTU: 1600).
+        oversample: surface samples per ``downsample**2`` of area before thinning.
+        seed: seed of surface sampling and of the thinning order.
+    """
+
+    downsample: float = 0.2
+    max_dist: float = 20.0
+    patch: float = 60.0
+    mask_dilation: float = 24.0
+    dilation_width: int = 1600
+    oversample: float = 2.0
+    seed: int = 0
+
+
+@dataclasses.dataclass
+class ChamferConfig:
+    """Chamfer distance with a physical scale and a reporting unit (DTC style).
+
+    Attributes:
+        samples: area-weighted surface samples per mesh.
+        scale: metres per scene unit (used when ``unit`` is a metric unit).
+        unit: unit of the reported distances: ``scene`` (raw coordinates), ``m``, ``cm``,
+            ``mm``, ``um``, or ``diag`` (fraction of the GT bounding-box diagonal).
+        cap: distance cap in the reported unit (None = no cap).
+        cap_mode: ``clip`` (distances above the cap count as the cap) or ``drop``.
+        threshold: F-score threshold in the reported unit (None = 1% of the GT diagonal).
+        squared: average squared distances instead of distances.
+        reduction: ``mean`` (average of the two directions) or ``sum``.
+        seed: sampling seed.
+    """
+
+    samples: int = 100_000
+    scale: float = 1.0
+    unit: str = "scene"
+    cap: float | None = None
+    cap_mode: str = "clip"
+    threshold: float | None = None
+    squared: bool = False
+    reduction: str = "mean"
+    seed: int = 0
+
+
+@dataclasses.dataclass
+class EvalConfig:
+    """``mitremesh eval``: held-out rendering metrics, geometry metrics and the report.
+
+    Attributes:
+        spp: samples per pixel of the evaluation renders.
+        test_every: every n-th view is a test view; 0 = the capture's own split (its
+            ``held_out`` list, else every 8th view, as 3DGS does).
+        report_views: held-out views shown in the HTML report.
+        error_max: mean absolute RGB error mapped to the top of the heat-map colour scale.
+        chamfer: Chamfer settings (geometry against a GT mesh).
+        dtu: DTU protocol settings (geometry against the official STL points).
+    """
+
+    spp: int = 4
+    test_every: int = 0
+    report_views: int = 4
+    error_max: float = 0.25
+    chamfer: ChamferConfig = dataclasses.field(default_factory=ChamferConfig)
+    dtu: DTUConfig = dataclasses.field(default_factory=DTUConfig)
