@@ -58,20 +58,23 @@ def density_map(gray: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         return z[:-2], z[1:-1], z[2:]
 
     a0, a1, a2 = rows(a)
+    # (l, k) = (1, 0): vertical DFT of the real k = 0 row sums
+    out = np.hypot(a0 - 0.5 * (a1 + a2), _S * (a2 - a1))
+    del a, a0, a1, a2  # free temporaries early: peak memory is a few image copies
     r0, r1, r2 = rows(r)
     q0, q1, q2 = rows(q)
-    # (l, k) = (1, 0): vertical DFT of the real k = 0 row sums
-    f10 = np.hypot(a0 - 0.5 * (a1 + a2), _S * (a2 - a1))
     # (0, 1): plain vertical sum of the k = 1 coefficients
-    f01 = np.hypot(r0 + r1 + r2, q0 + q1 + q2)
+    out += np.hypot(r0 + r1 + r2, q0 + q1 + q2)
     # (1, 1) and (1, 2) = conj pairs of (2, 2) and (2, 1): z0 + w z1 + w^2 z2
     pp = r0 - 0.5 * (r1 + r2)
+    uu = _S * (r1 - r2)
+    del r, r0, r1, r2
     qq = _S * (q1 - q2)
     tt = q0 - 0.5 * (q1 + q2)
-    uu = _S * (r1 - r2)
-    f11 = np.hypot(pp + qq, tt - uu)
-    f12 = np.hypot(pp - qq, tt + uu)
-    out = 2.0 * (f10 + f01 + f11 + f12)
+    del q, q0, q1, q2
+    out += np.hypot(pp + qq, tt - uu)
+    out += np.hypot(pp - qq, tt + uu)
+    out *= 2.0
     if mask is not None:
         m = np.asarray(mask, dtype=bool)
         if m.shape != (H, W):

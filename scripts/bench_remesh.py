@@ -11,9 +11,12 @@ Usage:
     python scripts/bench_remesh.py [--quick] [--json PATH]
 
 Keys: ``remesh_ms_10k``, ``remesh_ms_100k``, ``remesh_ms_500k`` (wall, median),
-``remesh_cpu_ms_*``, ``remesh_peak_mb_*``, ``remesh_counts_*``, ``scaling_500k_vs_100k``
-(time per face at 500k over time per face at 100k; 1.0 = linear),
-``density_ms_1600x1200``, ``density_cpu_ms_1600x1200``, ``density_peak_mb_1600x1200``.
+``remesh_min_ms_*`` (fastest run), ``remesh_cpu_ms_*`` (process CPU time, median),
+``remesh_peak_mb_*``, ``remesh_counts_*``, ``scaling_500k_vs_100k`` (CPU time per face
+at 500k over that at 100k; 1.0 = linear),
+``density_ms_1600x1200``, ``density_min_ms_1600x1200``, ``density_cpu_ms_1600x1200``,
+``density_peak_mb_1600x1200``. Everything is single-threaded numpy, so the CPU time is
+what the wall time would be on an idle core.
 """
 
 from __future__ import annotations
@@ -93,15 +96,15 @@ def steady_mesh(faces: int, seed: int = 0) -> Mesh:
     return mesh
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    """Median wall and CPU milliseconds of ``fn()`` over ``repeats`` runs."""
+def timed(fn, repeats: int) -> tuple[float, float, float]:
+    """Median wall, minimum wall and median CPU milliseconds of ``fn()`` over ``repeats``."""
     wall, cpu = [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         fn()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return 1000 * float(np.median(wall)), 1000 * float(np.median(cpu))
+    return 1000 * float(np.median(wall)), 1000 * min(wall), 1000 * float(np.median(cpu))
 
 
 def peak_mb(fn) -> float:
@@ -121,9 +124,10 @@ def bench_remesh(sizes: list[str], repeats: int, out: dict) -> None:
             return remesh(mesh, cfg, 1, flip=True)
 
         call()  # warm-up (allocator, caches)
-        wall, cpu = timed(call, repeats)
+        wall, best, cpu = timed(call, repeats)
         _, rep = call()
         out[f"remesh_ms_{name}"] = round(wall, 1)
+        out[f"remesh_min_ms_{name}"] = round(best, 1)
         out[f"remesh_cpu_ms_{name}"] = round(cpu, 1)
         out[f"remesh_peak_mb_{name}"] = round(peak_mb(call), 1)
         out[f"remesh_counts_{name}"] = rep.counts()
@@ -150,8 +154,9 @@ def bench_density(repeats: int, out: dict) -> None:
     img = img.astype(np.float32)
     mask = (x - W / 2) ** 2 / (0.45 * W) ** 2 + (y - H / 2) ** 2 / (0.45 * H) ** 2 < 1
     density_map(img, mask)
-    wall, cpu = timed(lambda: density_map(img, mask), repeats)
+    wall, best, cpu = timed(lambda: density_map(img, mask), repeats)
     out["density_ms_1600x1200"] = round(wall, 1)
+    out["density_min_ms_1600x1200"] = round(best, 1)
     out["density_cpu_ms_1600x1200"] = round(cpu, 1)
     out["density_peak_mb_1600x1200"] = round(peak_mb(lambda: density_map(img, mask)), 1)
     print(f"density 1600x1200 (RGB, masked): wall {wall:.1f} ms, cpu {cpu:.1f} ms", flush=True)
