@@ -79,6 +79,11 @@ def check_invariants(mesh: Mesh, closed: bool, chi: int, packed: bool = True) ->
         assert len(np.unique(F)) == mesh.V, "unreferenced vertices after pack"
 
 
+def signed_volume(mesh: Mesh) -> float:
+    p = mesh.positions[mesh.faces]  # (F, 3, 3)
+    return float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6)
+
+
 def check_linear(mesh: Mesh) -> None:
     np.testing.assert_allclose(mesh.attrs["color"], mesh.positions @ A + C, rtol=0, atol=1e-10)
 
@@ -89,12 +94,15 @@ def test_remesh_keeps_invariants(mesh, seed, calls):
     chi = euler_characteristic(mesh.V, mesh.faces)
     fans, used, pieces = fan_and_piece_counts(mesh)
     manifold = fans == used
+    volume = signed_volume(mesh)
     cfg = RemeshConfig(seed=seed, flip_every=1)
     for call in range(calls):
         before = mesh
         mesh, rep = remesh(mesh, cfg, call)
         check_invariants(mesh, closed, chi)
         check_linear(mesh)
+        if closed:  # orientation kept: the enclosed volume does not turn inside out
+            assert signed_volume(mesh) * volume > 0
         fans, used, n = fan_and_piece_counts(mesh)
         assert n == pieces, "a connected piece vanished or split"
         if manifold:
