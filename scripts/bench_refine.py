@@ -1,0 +1,282 @@
+#!/usr/bin/env python
+"""Refinement accuracy and speed on the generated scenes.
+
+Sections (each optional):
+
+- ``scenes``: every generated scene: Chamfer (init vs refined), masked PSNR/SSIM on the
+  held-out views (init vs refined), time, vertex count.
+- ``ablation`` (band): full, w/o RGB, w/o GEO, w/o TELC — PSNR, SSIM, Chamfer; and TELC vs
+  no TELC colour error within a few pixels of the colour boundaries.
+- ``speed``: N iterations on a ~100k-face initial mesh, 24 views at 256², time split; then
+  Mitsuba's own recipe (direct_projective + LargeSteps) for the same wall time on the same
+  scene: Chamfer and PSNR of both.
+
+Usage::
+
+    python scripts/bench_refine.py --json out/bench_refine.json            # scenes + ablation
+    python scripts/bench_refine.py --sections speed --json out/speed.json
+    python scripts/bench_refine.py --quick                                  # < 5 minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mitremesh import config
+from mitremesh.io.capture import load_capture
+from mitremesh.io.meshes import load_mesh
+from mitremesh.mesh import Mesh
+from mitremesh.metrics import chamfer
+from mitremesh.optimize.refine import refine
+from mitremesh.optimize.report import render_metrics
+from mitremesh.render.renderer import MeshRenderer
+from mitremesh.scenegen import SceneConfig, make_scene
+
+
+def scene(name: str, root: Path, views: int, res: int) -> tuple:
+    out = root / f"{name}_{views}v_{res}px"
+    if not (out / "scene.json").is_file():
+        make_scene(name, out, SceneConfig(views=views, resolution=res))
+    meta = json.loads((out / "scene.json").read_text())
+    cap = load_capture(out)
+    return cap, load_mesh(out / meta["init_mesh"]), load_mesh(out / meta["gt_mesh"])
+
+
+def evaluate(renderer, cap, initial: Mesh, refined: Mesh, gt: Mesh) -> dict:
+    m0, r0 = render_metrics(renderer, cap, initial, cap.test_ids)
+    m1, r1 = render_metrics(renderer, cap, refined, cap.test_ids)
+    return {
+        "cd_init": chamfer(initial, gt)["mean"],
+        "cd_refined": chamfer(refined, gt)["mean"],
+        "psnr_init": m0["psnr_masked"],
+        "psnr_refined": m1["psnr_masked"],
+        "ssim_init": m0["ssim_masked"],
+        "ssim_refined": m1["ssim_masked"],
+        "psnr_unmasked_init": m0["psnr"],
+        "psnr_unmasked_refined": m1["psnr"],
+        "vertices_init": initial.V,
+        "vertices": refined.V,
+        "_renders": r1,
+    }
+
+
+def run_one(cap, init, gt, cfg, renderer=None) -> dict:
+    renderer = renderer or MeshRenderer([v.camera for v in cap.views], cfg.render)
+    t0 = time.perf_counter()
+    res = refine(cap, init, cfg, progress=False, renderer=renderer)
+    seconds = time.perf_counter() - t0
+    row = evaluate(renderer, cap, res.initial, res.mesh.with_attrs(["color"]), gt)
+    row["seconds"] = seconds
+    row["seconds_split"] = {k: round(v, 2) for k, v in res.stats["seconds"].items()}
+    return row
+
+
+def boundary_error(cap, renders: dict, radius: int = 3) -> float:
+    """Mean |render - photo| over object pixels within ``radius`` px of a colour edge."""
+    import cv2
+
+    errs = []
+    for i, img in renders.items():
+        photo = cap.views[i].image
+        mask = cap.views[i].mask
+        gray = photo @ np.array([0.299, 0.587, 0.114], np.float32)
+        edges = cv2.Canny((gray * 255).astype(np.uint8), 40, 100) > 0
+        inner = cv2.erode(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        band = cv2.dilate(
+            (edges & inner).astype(np.uint8), np.ones((2 * radius + 1,) * 2, np.uint8)
+        )
+        sel = band.astype(bool) & mask
+        if sel.any():
+            errs.append(np.abs(img - photo)[sel].mean())
+    return float(np.mean(errs))
+
+
+def table(rows: list[dict], cols: list[str], title: str) -> str:
+    head = "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
+    body = ""
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c, "")
+            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
+        body += "| " + " | ".join(cells) + " |\n"
+    return f"\n### {title}\n\n{head}{body}"
+
+
+def section_scenes(args, root) -> tuple[list, str]:
+    rows = []
+    for name in args.scenes:
+        cap, init, gt = scene(name, root, args.views, args.res)
+        cfg = config.preset("synthetic")
+        cfg.iterations = args.iterations
+        r = run_one(cap, init, gt, cfg)
+        r.pop("_renders")
+        r["scene"] = name
+        r["cd_drop_%"] = 100 * (1 - r["cd_refined"] / r["cd_init"])
+        r["psnr_gain_db"] = r["psnr_refined"] - r["psnr_init"]
+        rows.append(r)
+        print(
+            f"[scenes] {name}: CD {r['cd_init']:.4f} -> {r['cd_refined']:.4f}, PSNR "
+            f"{r['psnr_init']:.2f} -> {r['psnr_refined']:.2f}, {r['seconds']:.0f} s",
+            flush=True,
+        )
+    cols = [
+        "scene",
+        "cd_init",
+        "cd_refined",
+        "cd_drop_%",
+        "psnr_init",
+        "psnr_refined",
+        "psnr_gain_db",
+        "ssim_init",
+        "ssim_refined",
+        "vertices",
+        "seconds",
+    ]
+    return rows, table(rows, cols, "Generated scenes (masked PSNR/SSIM on held-out views)")
+
+
+def section_ablation(args, root) -> tuple[dict, str]:
+    cap, init, gt = scene("band", root, args.views, args.res)
+    variants = {
+        "full": {},
+        "w/o RGB": {"w_rgb": 0.0},
+        "w/o GEO": {"w_geo": 0.0},
+        "w/o TELC": {"use_density": False},
+    }
+    renderer = MeshRenderer([v.camera for v in cap.views])
+    rows, renders = [], {}
+    for label, change in variants.items():
+        cfg = config.preset("synthetic")
+        cfg.iterations = args.iterations
+        if "w_rgb" in change:
+            cfg.loss.w_rgb = change["w_rgb"]
+        if "w_geo" in change:
+            cfg.loss.w_geo = change["w_geo"]
+        if "use_density" in change:
+            cfg.remesh.use_density = change["use_density"]
+        r = run_one(cap, init, gt, cfg, renderer)
+        renders[label] = r.pop("_renders")
+        r["variant"] = label
+        r["boundary_l1"] = boundary_error(cap, renders[label])
+        rows.append(r)
+        print(
+            f"[ablation] {label}: PSNR {r['psnr_refined']:.2f}, SSIM {r['ssim_refined']:.3f}, "
+            f"CD {r['cd_refined']:.4f}, boundary L1 {r['boundary_l1']:.4f}, V {r['vertices']}",
+            flush=True,
+        )
+    cols = [
+        "variant",
+        "psnr_refined",
+        "ssim_refined",
+        "cd_refined",
+        "boundary_l1",
+        "vertices",
+        "seconds",
+    ]
+    telc = {
+        "boundary_l1_telc": rows[0]["boundary_l1"],
+        "boundary_l1_no_telc": rows[3]["boundary_l1"],
+        "vertices_telc": rows[0]["vertices"],
+        "vertices_no_telc": rows[3]["vertices"],
+    }
+    return {"rows": rows, "telc": telc}, table(rows, cols, "Ablation (band scene)")
+
+
+def section_speed(args, root) -> tuple[dict, str]:
+    import trimesh
+
+    from mitremesh.optimize.baseline import LargeStepsConfig, run_largesteps
+
+    cap, init, gt = scene("band", root, 24, 256)
+    # subdivide the coarse mesh to about 100k faces (colours follow by averaging)
+    v, f = init.positions, init.faces
+    while len(f) < 0.8 * args.speed_faces:
+        v, f = trimesh.remesh.subdivide(v, f)
+    tm = trimesh.Trimesh(v, f, process=False)
+    col = init.attrs["color"]
+    from scipy.spatial import cKDTree
+
+    _, nn = cKDTree(init.positions).query(tm.vertices)
+    big = Mesh(np.asarray(tm.vertices), np.asarray(tm.faces), {"color": col[nn]})
+    cfg = config.preset("synthetic")
+    cfg.iterations = args.speed_iterations
+    renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
+    ours = run_one(cap, big, gt, cfg, renderer)
+    ours.pop("_renders")
+    budget = ours["seconds"]
+    print(
+        f"[speed] ours: {args.speed_iterations} it on {big.F} faces in {budget:.0f} s; "
+        f"split {ours['seconds_split']}",
+        flush=True,
+    )
+    t0 = time.perf_counter()
+    base_mesh, base_stats = run_largesteps(cap, big, LargeStepsConfig(seconds=budget))
+    base = evaluate(renderer, cap, big, base_mesh, gt)
+    base.pop("_renders")
+    base["seconds"] = time.perf_counter() - t0
+    base["steps"] = base_stats["steps"]
+    print(f"[speed] LargeSteps: {base['steps']} steps in {base['seconds']:.0f} s", flush=True)
+    rows = [
+        dict(ours, method="mitremesh", faces_init=big.F),
+        dict(base, method="direct_projective + LargeSteps", faces_init=big.F),
+    ]
+    cols = [
+        "method",
+        "faces_init",
+        "vertices",
+        "cd_init",
+        "cd_refined",
+        "psnr_init",
+        "psnr_refined",
+        "seconds",
+    ]
+    return {"ours": ours, "largesteps": base}, table(
+        rows, cols, "Speed and fixed-topology baseline"
+    )
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument(
+        "--sections",
+        nargs="+",
+        default=["scenes", "ablation"],
+        choices=["scenes", "ablation", "speed"],
+    )
+    p.add_argument("--scenes", nargs="+", default=["band", "bumpy", "cup"])
+    p.add_argument("--views", type=int, default=24)
+    p.add_argument("--res", type=int, default=128)
+    p.add_argument("--iterations", type=int, default=300)
+    p.add_argument("--speed-iterations", type=int, default=1000)
+    p.add_argument("--speed-faces", type=int, default=100_000)
+    p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
+    p.add_argument("--json", type=Path, help="write results as JSON")
+    p.add_argument("--quick", action="store_true", help="small settings (< 5 minutes)")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.views, args.res, args.iterations, args.scenes = 24, 64, 80, ["band"]
+        args.speed_iterations, args.speed_faces = 30, 20_000
+    results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
+    text = ""
+    for sec in args.sections:
+        fn = {"scenes": section_scenes, "ablation": section_ablation, "speed": section_speed}[sec]
+        res, md = fn(args, args.root)
+        results[sec] = res
+        text += md
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=1, default=float))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
