@@ -13,8 +13,41 @@ __version__ = "0.1.0"
 
 # public name -> "module:attribute"
 _API = {
+    # data
     "Mesh": "mitremesh.mesh:Mesh",
     "Camera": "mitremesh.io.camera:Camera",
+    "Capture": "mitremesh.io.capture:Capture",
+    "View": "mitremesh.io.capture:View",
+    "Gaussians": "mitremesh.io.gaussian_ply:Gaussians",
+    # configuration
+    "RefineConfig": "mitremesh.config:RefineConfig",
+    "SceneConfig": "mitremesh.config:SceneConfig",
+    "preset": "mitremesh.config:preset",
+    # input / output
+    "load_capture": "mitremesh.io.capture:load_capture",
+    "load_mesh": "mitremesh.io.meshes:load_mesh",
+    "save_mesh": "mitremesh.io.meshes:save_mesh",
+    "read_image": "mitremesh.io.images:read_image",
+    "write_image": "mitremesh.io.images:write_image",
+    "load_scene": "mitremesh.render.scene_xml:load_scene",
+    "load_gaussians": "mitremesh.io.gaussian_ply:load_gaussians",
+    "save_gaussians": "mitremesh.io.gaussian_ply:save_gaussians",
+    "make_scene": "mitremesh.scenegen:make_scene",
+    # the job
+    "initial_mesh": "mitremesh.init:initial_mesh",
+    "refine": "mitremesh.optimize.refine:refine",
+    "refine_to_folder": "mitremesh.pipeline:refine_to_folder",
+    "remesh": "mitremesh.remesh:remesh",
+    "MeshRenderer": "mitremesh.render.renderer:MeshRenderer",
+    "bind_gaussians": "mitremesh.gaussians.binding:bind_gaussians",
+    "deform": "mitremesh.gaussians.deform:deform",
+    "render_gaussians": "mitremesh.render.gaussians:render_gaussians",
+    "transfer_materials": "mitremesh.relight.transfer:transfer_materials",
+    "relight": "mitremesh.relight.pipeline:relight",
+    # evaluation
+    "chamfer": "mitremesh.metrics:chamfer",
+    "psnr": "mitremesh.metrics:psnr",
+    "ssim": "mitremesh.metrics:ssim",
 }
 
 
