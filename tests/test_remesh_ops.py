@@ -166,10 +166,13 @@ def test_thresholds_follow_the_formula():
         vertex_thresholds(np.array([1.0, 0.0]))
 
 
-def test_remesh_requires_ref_len():
+def test_remesh_requires_ref_len_and_a_valid_seed():
     P, F = icosphere(1)  # noqa: N806
     with pytest.raises(InputError, match="ref_len"):
         remesh(Mesh(P, F), RemeshConfig())
+    mesh = Mesh(P, F, {"ref_len": np.ones(len(P))})
+    with pytest.raises(InputError, match="seed"):
+        remesh(mesh, RemeshConfig(seed=-1))
 
 
 def test_flip_schedule():

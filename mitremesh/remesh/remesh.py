@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import RemeshConfig
+from ..errors import InputError
 from ..mesh import Mesh
 from .carry import carry_column
 from .collapse import collapse_edges
@@ -126,8 +127,12 @@ def remesh(
         (new mesh, report). The same inputs give the same result.
 
     Raises:
-        InputError: when ``ref_len`` is missing or invalid.
+        InputError: when ``ref_len`` is missing or invalid, or seed / call_index < 0.
     """
+    if int(cfg.seed) < 0 or int(call_index) < 0:
+        raise InputError(
+            f"remesh: RemeshConfig.seed and call_index must be >= 0, got {cfg.seed}, {call_index}"
+        )
     lo, _ = mesh_thresholds(mesh, cfg)
     rng = np.random.default_rng([int(cfg.seed), int(call_index)])
     rep = RemeshReport(vertices_before=mesh.V, faces_before=mesh.F)
