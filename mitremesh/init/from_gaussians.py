@@ -56,10 +56,16 @@ def render_depth_frames(
     cfg = cfg or InitConfig()
     check_config(cfg)
     g = gaussians if isinstance(gaussians, Gaussians) else load_gaussians(gaussians)
-    renderer = GaussianRenderer(g)
     key = "median_depth" if cfg.gaussian_depth == "median" else "depth"
     masks = [None] * len(cameras) if masks is None else list(masks)
     images = [None] * len(cameras) if images is None else list(images)
+    kwargs = {}
+    if key == "median_depth" and all(im is not None for im in images):
+        # Neither the median depth (T = 0.5) nor the coverage test (1 - T >= alpha) needs
+        # the ray past this transmittance, and the rendered colour is not used: stopping
+        # early is 2-3x faster than compositing down to T = 0.01.
+        kwargs["min_transmittance"] = min(0.25, 0.5 * (1.0 - cfg.gaussian_alpha))
+    renderer = GaussianRenderer(g, **kwargs)
     frames = []
     for cam, mask, image in tqdm(
         list(zip(cameras, masks, images)), desc="gaussian depth", disable=not progress
