@@ -199,21 +199,29 @@ def _define_class() -> type:  # noqa: C901 - one class body
             out.extend(dr.select(hit, n[i], 0.0) for i in range(3))
             return out
 
-        def trace_interior(self, scene, sensor, seed, spp: int, attached: bool):
+        def trace_interior(self, scene, sensor, seed, spp: int, attached: bool, hits=None):
             """Shade one ray per sample; samples of a pixel are contiguous.
 
+            Args:
+                hits: the ``PreliminaryIntersection3f`` of an earlier call with the same
+                    scene geometry, sensor, seed and spp; reusing it skips the ray cast
+                    (the surface interaction is re-attached to the vertex positions).
+
             Returns:
-                (values, pixel): 8 Float of width H*W*spp and their pixel index (UInt32).
+                (values, pixel, hits): 8 Float of width H*W*spp, their pixel index
+                (UInt32) and the preliminary intersections.
             """
             sampler = self._sampler(sensor, seed, spp)
             with dr.suspend_grad():
                 ray, _, pos = self.sample_rays(scene, sensor, sampler)
                 width = sensor.film().crop_size()[0]
                 pixel = mi.UInt32(dr.floor(pos.y)) * width + mi.UInt32(dr.floor(pos.x))
+                if hits is None:
+                    hits = scene.ray_intersect_preliminary(ray, coherent=True)
             with dr.resume_grad(when=attached):
-                si = scene.ray_intersect(ray, ray_flags=flags, coherent=True)
+                si = hits.compute_surface_interaction(ray, flags)
                 values = self.shade(si, mi.Bool(True), sensor)
-            return values, pixel
+            return values, pixel, hits
 
         def _silhouette_distributions(self, scene, sensor):
             """Per-view silhouette edges of the differentiated shapes, or None.
@@ -329,11 +337,16 @@ def _define_class() -> type:  # noqa: C901 - one class body
 
         # ----------------------------------------------------- eight-channel passes
         def render_channels(self, scene, sensor, seed=0, spp: int = 1):
-            """Primal image: list of 8 Float of width H*W (box filter assumed)."""
+            """Primal image (box filter assumed).
+
+            Returns:
+                (images, hits): 8 Float of width H*W, and the preliminary intersections
+                of the samples (pass them to ``backward_channels`` to skip its ray cast).
+            """
             self._check_differentiable(sensor)
             with dr.suspend_grad():
-                values, _ = self.trace_interior(scene, sensor, seed, spp, attached=False)
-                return [dr.block_sum(v, spp) * (1.0 / spp) for v in values]
+                values, _, hits = self.trace_interior(scene, sensor, seed, spp, attached=False)
+                return [dr.block_sum(v, spp) * (1.0 / spp) for v in values], hits
 
         def backward_channels(
             self,
@@ -345,6 +358,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
             spp_sil: float = 1,
             sil_seed=None,
             px_per_rad=None,
+            hits=None,
         ):
             """Accumulate parameter gradients for image gradients ``grads``.
 
@@ -368,7 +382,9 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 return
             outputs = []
             if spp > 0:
-                values, pixel = self.trace_interior(scene, sensor, seed, spp, attached=True)
+                values, pixel, _ = self.trace_interior(
+                    scene, sensor, seed, spp, attached=True, hits=hits
+                )
                 with dr.resume_grad():
                     loss = None
                     for c in used:
@@ -414,7 +430,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
             npix = int(size[0]) * int(size[1])
             out = [dr.zeros(mi.Float, npix) for _ in range(NUM_CHANNELS)]
             if spp > 0:
-                values, _ = self.trace_interior(scene, sensor, seed, spp, attached=True)
+                values, _, _ = self.trace_interior(scene, sensor, seed, spp, attached=True)
                 with dr.resume_grad():
                     dr.forward_to(*values, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
                     out = [dr.block_sum(dr.grad(v), spp) * (1.0 / spp) for v in values]

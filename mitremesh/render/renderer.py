@@ -29,6 +29,8 @@ log = logging.getLogger(__name__)
 #: channel name -> indices into integrator.CHANNELS
 CHANNEL_SLICES = {"rgb": [0, 1, 2], "alpha": [3], "depth": [4], "normal": [5, 6, 7]}
 ALL_CHANNELS = ("rgb", "depth", "normal", "alpha")
+#: Renders whose ray intersections are kept for the backward pass (most recent views).
+MAX_CACHED_VIEWS = 8
 # OpenCV camera axes from Mitsuba's sensor frame (x left, y up, z forward).
 _MI_TO_CV = np.array([-1.0, -1.0, 1.0])
 
@@ -69,7 +71,7 @@ class MeshRenderer:
         )
         if not isinstance(self.integrator, _integrator.integrator_class()):
             raise backend.BackendError("vcolor_projective did not load as our integrator")
-        self._last: dict[int, tuple[int, int]] = {}
+        self._last: dict[int, tuple] = {}  # view -> (seed, spp, intersections or None)
 
     # ------------------------------------------------------------------ mesh state
     @property
@@ -130,11 +132,15 @@ class MeshRenderer:
                 raise ValueError(f"unknown channel {c!r}; expected some of {ALL_CHANNELS}")
         spp = int(spp or self.cfg.spp)
         cam = self.cameras[v]
-        imgs = self.integrator.render_channels(
+        imgs, hits = self.integrator.render_channels(
             self._scene.scene, self._sensors[v], seed=int(seed), spp=spp
         )
         wanted = sorted({i for c in channels for i in CHANNEL_SLICES[c]})
-        dr.eval([imgs[i] for i in wanted])  # sync
+        keep = self._scene.requires_grad
+        if keep:  # the backward pass of this view reuses the intersections
+            dr.eval([imgs[i] for i in wanted], hits)  # sync
+        else:
+            dr.eval([imgs[i] for i in wanted])  # sync
         flat = {i: imgs[i].numpy() for i in wanted}
         out = {}
         for c in channels:
@@ -143,7 +149,10 @@ class MeshRenderer:
             if c == "normal" and self.integrator.normal_space == "camera":
                 arr = arr * _MI_TO_CV.astype(np.float32)
             out[c] = arr[..., 0] if arr.shape[-1] == 1 else arr
-        self._last[v] = (int(seed), spp)
+        self._last.pop(v, None)
+        self._last[v] = (int(seed), spp, hits if keep else None)
+        while len(self._last) > MAX_CACHED_VIEWS:
+            self._last.pop(next(iter(self._last)))
         return out
 
     def backward(self, view: int, grads: dict[str, np.ndarray], seed: int = 0) -> None:
@@ -163,7 +172,7 @@ class MeshRenderer:
             raise RuntimeError("MeshRenderer.backward(): set_mesh(..., requires_grad=False)")
         cam = self.cameras[v]
         h, w = cam.height, cam.width
-        rseed, spp = self._last.get(v, (0, self.cfg.spp))
+        rseed, spp, hits = self._last.get(v, (0, self.cfg.spp, None))
         per_channel: list = [None] * _integrator.NUM_CHANNELS
         for name, g in grads.items():
             if name not in CHANNEL_SLICES:
@@ -188,6 +197,7 @@ class MeshRenderer:
             spp_sil=self.cfg.spp_silhouette,
             sil_seed=sil_seed,
             px_per_rad=cam.fx,
+            hits=hits,
         )
         dr.eval(dr.grad(self._scene.positions_var), dr.grad(self._scene.colors_var))  # sync
 

@@ -1,0 +1,360 @@
+"""Benchmark of the vcolor_projective renderer (issue 3).
+
+Per-view forward+backward time (all four channels, BVH rebuild excluded, 4 views per mesh
+update) for 10k / 100k / 500k faces x 256^2 / 512^2 x 1 / 4 spp, and at 100k faces,
+256^2, 1 spp, measured in the same run on the same scene and rays:
+
+- ratio_vs_primal_cast: our forward+backward / a primal ``scene.ray_intersect`` of the
+  interior rays (t and primitive id evaluated);
+- speedup_vs_direct_projective: Mitsuba's ``direct_projective`` (mesh as an area emitter
+  whose radiance is the same vertex colours, rgb only, sppc = sppp = spp, sppi = 0)
+  forward+backward time / ours, with the agreement of the two gradients;
+- steady_state_compiles: kernels compiled (or loaded from the disk cache, i.e. not found
+  in memory) during 100 iterations with 20 size changes, after a warm-up over the same
+  size range;
+- peak memory (max RSS of the process).
+
+Usage: python scripts/bench_render.py [--quick] [--json PATH]
+(--quick: only the 100k / 256^2 point, steady state at 10k faces; under a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+import numpy as np
+
+from mitremesh.config import RenderConfig
+from mitremesh.io.camera import orbit_cameras
+from mitremesh.render.renderer import MeshRenderer
+
+N_VIEWS = 4
+
+
+def bumpy_sphere(n_faces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed bumpy UV sphere with about ``n_faces`` faces and a smooth colour field."""
+    n_lat = max(4, int(round(np.sqrt(n_faces / 4.0))))
+    n_lon = 2 * n_lat
+    theta = np.pi * np.arange(1, n_lat) / n_lat
+    phi = 2 * np.pi * np.arange(n_lon) / n_lon
+    t, p = np.meshgrid(theta, phi, indexing="ij")  # (n_lat-1, n_lon)
+    r = 0.5 * (1 + 0.06 * np.sin(6 * t) * np.cos(5 * p))
+    ring = np.stack([r * np.sin(t) * np.cos(p), r * np.cos(t), r * np.sin(t) * np.sin(p)], -1)
+    v = np.concatenate([[[0, 0.5, 0]], ring.reshape(-1, 3), [[0, -0.5, 0]]])
+    idx = 1 + np.arange((n_lat - 1) * n_lon).reshape(n_lat - 1, n_lon)
+    nxt = np.roll(idx, -1, axis=1)
+    a, b, c, d = idx[:-1], nxt[:-1], idx[1:], nxt[1:]
+    quads = np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([b, d, c], -1).reshape(-1, 3)]
+    )
+    top = np.stack([np.zeros(n_lon, int), nxt[0], idx[0]], -1)
+    south = len(v) - 1
+    bottom = np.stack([np.full(n_lon, south), idx[-1], nxt[-1]], -1)
+    f = np.concatenate([top, quads, bottom]).astype(np.int64)
+    col = 0.5 + 0.5 * np.stack(
+        [np.sin(9 * v[:, 0]), np.cos(7 * v[:, 1] + 1), np.sin(5 * v[:, 2] * v[:, 0] + 2)], -1
+    )
+    return v, f, col
+
+
+def grads_for(res: int, channels=("rgb", "depth", "normal", "alpha")) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(1)
+    shapes = {
+        "rgb": (res, res, 3),
+        "depth": (res, res),
+        "normal": (res, res, 3),
+        "alpha": (res, res),
+    }
+    return {k: rng.standard_normal(shapes[k]).astype(np.float32) for k in channels}
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def count_new_kernels(history) -> tuple[int, int]:
+    import drjit as dr
+
+    jit = [k for k in history if k["type"] == dr.KernelType.JIT]
+    return len(jit), sum(1 for k in jit if not k["cache_hit"] or k["cache_disk"])
+
+
+def time_ours(r: MeshRenderer, grads, seed: int) -> float:
+    """Seconds per view for render + backward of N_VIEWS views and one gradient readout."""
+    t0 = time.perf_counter()
+    for view in range(N_VIEWS):
+        r.render(view, seed=seed)
+        r.backward(view, grads, seed=seed)
+    r.gradients()
+    return (time.perf_counter() - t0) / N_VIEWS
+
+
+def bench_point(n_faces: int, res: int, spp: int, iters: int) -> dict:
+    import drjit as dr
+
+    v, f, c = bumpy_sphere(n_faces)
+    cams = orbit_cameras(N_VIEWS, 2.2, res, res, fov_deg=35.0)
+    r = MeshRenderer(cams, RenderConfig(spp=spp))
+    t0 = time.perf_counter()
+    r.set_mesh(v, f, c)
+    t_set = time.perf_counter() - t0
+    g = grads_for(res)
+    time_ours(r, g, 0)  # warm-up: compiles
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    times = [time_ours(r, g, 1 + i) for i in range(iters)]
+    kernels, _ = count_new_kernels(dr.kernel_history())
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    return {
+        "faces": int(len(f)),
+        "vertices": int(len(v)),
+        "resolution": res,
+        "spp": spp,
+        "per_view_fwd_bwd_s": float(np.median(times)),
+        "kernels_per_view": kernels / (iters * N_VIEWS),
+        "set_mesh_s": t_set,
+        "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+def primal_cast_time(r: MeshRenderer, view: int, spp: int, seed: int) -> float:
+    """``scene.ray_intersect`` of exactly the interior rays of ``view``."""
+    import drjit as dr
+
+    integ, sensor, scene = r.integrator, r._sensors[view], r.scene.scene
+    with dr.suspend_grad():
+        sampler = integ._sampler(sensor, seed, spp)
+        ray, _, _ = integ.sample_rays(scene, sensor, sampler)
+        dr.eval(ray)
+        dr.sync_thread()
+        t0 = time.perf_counter()
+        si = scene.ray_intersect(ray)
+        dr.eval(si.t, si.prim_index)
+        dr.sync_thread()
+    return time.perf_counter() - t0
+
+
+def direct_projective_setup(r: MeshRenderer, v, f, c, spp: int):
+    mi = r.mi
+    import drjit as dr
+
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": 0.0})
+    props["emitter"] = mi.load_dict(
+        {"type": "area", "radiance": {"type": "mesh_attribute", "name": "vertex_color"}}
+    )
+    mesh = mi.Mesh("mesh", len(v), len(f), props, has_vertex_normals=True)
+    mesh.add_attribute("vertex_color", 3, c.astype(np.float32).ravel().tolist())
+    p = mi.traverse(mesh)
+    p["vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+    p["faces"] = mi.UInt32(f.astype(np.uint32).ravel())
+    p.update()
+    scene = mi.load_dict({"type": "scene", "mesh": mesh})
+    integ = mi.load_dict(
+        {"type": "direct_projective", "sppc": spp, "sppp": spp, "sppi": 0, "guiding": "none"}
+    )
+    params = mi.traverse(scene)
+    params.keep(["mesh.vertex_positions", "mesh.vertex_color"])
+    dr.enable_grad(params["mesh.vertex_positions"])
+    dr.enable_grad(params["mesh.vertex_color"])
+    params.update()
+    return scene, integ, params
+
+
+def direct_projective_grads(r, dp, view: int, w_rgb: np.ndarray, seed: int, spp: int):
+    """One forward+backward of direct_projective; returns (seconds, dV, dC)."""
+    import drjit as dr
+
+    mi = r.mi
+    scene, integ, params = dp
+    t0 = time.perf_counter()
+    img = mi.render(scene, params, sensor=r._sensors[view], integrator=integ, seed=seed, spp=spp)
+    dr.backward(dr.sum(img * mi.TensorXf(w_rgb)))
+    gv = dr.grad(params["mesh.vertex_positions"]).numpy().reshape(-1, 3).astype(np.float64)
+    gc = dr.grad(params["mesh.vertex_color"]).numpy().reshape(-1, 3).astype(np.float64)
+    dt = time.perf_counter() - t0
+    dr.clear_grad(params["mesh.vertex_positions"])
+    dr.clear_grad(params["mesh.vertex_color"])
+    return dt, gv, gc
+
+
+def key_point(quick: bool) -> dict:
+    """Ratios and gradient agreement at 100k faces, 256^2, 1 spp."""
+    import drjit as dr
+
+    n_faces, res, spp = 100_000, 256, 1
+    v, f, c = bumpy_sphere(n_faces)
+    cams = orbit_cameras(N_VIEWS, 2.2, res, res, fov_deg=35.0)
+    r = MeshRenderer(cams, RenderConfig(spp=spp))
+    r.set_mesh(v, f, c)
+    g = grads_for(res)
+    w_rgb = {"rgb": g["rgb"]}
+    dp = direct_projective_setup(r, v, f, c, spp)
+    # warm-up both
+    time_ours(r, g, 0)
+    for view in range(N_VIEWS):
+        direct_projective_grads(r, dp, view, g["rgb"], 0, spp)
+        primal_cast_time(r, view, spp, 0)
+    reps = 3 if quick else 6
+    ours, cast, dps, ratios, speedups = [], [], [], [], []
+    for i in range(reps):
+        t_cast = np.mean([primal_cast_time(r, vw, spp, 1 + i) for vw in range(N_VIEWS)])
+        t_ours = time_ours(r, g, 1 + i)
+        t_dp = np.mean(
+            [direct_projective_grads(r, dp, vw, g["rgb"], 1 + i, spp)[0] for vw in range(N_VIEWS)]
+        )
+        t_ours_rgb = time_ours(r, w_rgb, 1 + i)
+        cast.append(t_cast)
+        ours.append(t_ours)
+        dps.append(t_dp)
+        ratios.append(t_ours / t_cast)
+        speedups.append(t_dp / t_ours_rgb)
+    # kernel launches per view (all channels)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    time_ours(r, g, 99)
+    kernels, _ = count_new_kernels(dr.kernel_history())
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    agreement = gradient_agreement(r, dp, v, g["rgb"], seeds=4 if quick else 8, spp=4)
+    return {
+        "point": {"faces": int(len(f)), "resolution": res, "spp": spp},
+        "primal_cast_s": float(np.median(cast)),
+        "ours_fwd_bwd_s": float(np.median(ours)),
+        "direct_projective_fwd_bwd_s": float(np.median(dps)),
+        "ratio_vs_primal_cast": float(np.median(ratios)),
+        "speedup_vs_direct_projective": float(np.median(speedups)),
+        "speedup_note": "direct_projective renders rgb only; compared with ours on rgb only",
+        "kernels_per_view": kernels / N_VIEWS,
+        "gradient_agreement": agreement,
+    }
+
+
+def gradient_agreement(r: MeshRenderer, dp, v, w_rgb, seeds: int, spp: int) -> dict:
+    """Mean gradients of sum(w * rgb) over seeds, ours vs direct_projective (view 0)."""
+    ours_v, ours_c, dp_v, dp_c = 0.0, 0.0, 0.0, 0.0
+    dirs = {
+        "tx": np.tile([1.0, 0, 0], (len(v), 1)),
+        "ty": np.tile([0, 1.0, 0], (len(v), 1)),
+        "tz": np.tile([0, 0, 1.0], (len(v), 1)),
+        "scale": v,
+    }
+    per = {k: ([], []) for k in dirs}
+    for s in range(seeds):
+        r.render(0, channels=("rgb",), spp=spp, seed=100 + s)
+        r.backward(0, {"rgb": w_rgb}, seed=100 + s)
+        gv, gc = r.gradients()
+        _, hv, hc = direct_projective_grads(r, dp, 0, w_rgb, 100 + s, spp)
+        ours_v, ours_c, dp_v, dp_c = ours_v + gv, ours_c + gc, dp_v + hv, dp_c + hc
+        for k, d in dirs.items():
+            per[k][0].append(float((gv * d).sum()))
+            per[k][1].append(float((hv * d).sum()))
+
+    def cos(a, b):
+        return float((a * b).sum() / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-30))
+
+    out = {"seeds": seeds, "spp": spp, "directional": {}}
+    for k, (a, b) in per.items():
+        out["directional"][k] = {
+            "ours": float(np.mean(a)),
+            "ours_stderr": float(np.std(a) / np.sqrt(seeds)),
+            "direct_projective": float(np.mean(b)),
+            "direct_projective_stderr": float(np.std(b) / np.sqrt(seeds)),
+        }
+    out["cosine_dC"] = cos(ours_c, dp_c)
+    out["cosine_dV"] = cos(ours_v, dp_v)
+    return out
+
+
+def steady_state(n_faces: int, res: int, iters: int = 100, changes: int = 20) -> dict:
+    """Kernels compiled during ``iters`` iterations with ``changes`` size changes."""
+    import drjit as dr
+
+    rng = np.random.default_rng(0)
+    n_lat0 = int(round(np.sqrt(n_faces / 4.0)))
+    sizes = [4 * n * (n - 1) for n in range(n_lat0 - 2, n_lat0 + 3)]
+    cams = orbit_cameras(N_VIEWS, 2.2, res, res, fov_deg=35.0)
+    r = MeshRenderer(cams, RenderConfig(spp=1))
+    g = grads_for(res)
+
+    def iteration(mesh, it):
+        v, f, c = mesh
+        r.set_mesh(v * (1 + 1e-3 * np.sin(it)), f, c)
+        view = it % N_VIEWS
+        r.render(view, seed=it)
+        r.backward(view, g, seed=it)
+        r.gradients()
+
+    for i, n in enumerate(sizes + sizes[::-1]):  # warm-up over the same sizes
+        iteration(bumpy_sphere(n), i)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    mesh, seen = bumpy_sphere(sizes[2]), set()
+    every = iters // changes
+    for it in range(iters):
+        if it % every == 0:
+            mesh = bumpy_sphere(int(rng.choice(sizes)))
+            seen.add(len(mesh[1]))
+        iteration(mesh, it)
+    total, new = count_new_kernels(dr.kernel_history())
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    return {
+        "steady_state_compiles": new,
+        "kernels_launched": total,
+        "iterations": iters,
+        "size_changes": changes,
+        "face_counts": sorted(seen),
+        "faces": n_faces,
+        "resolution": res,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="only the 100k / 256^2 point")
+    ap.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    ap.add_argument("--iters", type=int, default=3, help="timed iterations per grid point")
+    args = ap.parse_args(argv)
+
+    import os
+
+    res: dict = {"cpu_count": os.cpu_count(), "views_per_update": N_VIEWS}
+    t0 = time.perf_counter()
+    res.update(key_point(args.quick))
+    print(
+        f"100k/256^2/1spp: ours {res['ours_fwd_bwd_s'] * 1e3:.1f} ms, primal cast "
+        f"{res['primal_cast_s'] * 1e3:.1f} ms -> ratio {res['ratio_vs_primal_cast']:.2f}; "
+        f"direct_projective {res['direct_projective_fwd_bwd_s'] * 1e3:.1f} ms -> speedup "
+        f"{res['speedup_vs_direct_projective']:.2f}",
+        flush=True,
+    )
+    res.update(steady_state(10_000 if args.quick else 100_000, 128 if args.quick else 256))
+    print(f"steady-state compiles: {res['steady_state_compiles']}", flush=True)
+    grid = [(100_000, 256, 1)]
+    if not args.quick:
+        grid = [
+            (nf, rs, sp) for nf in (10_000, 100_000, 500_000) for rs in (256, 512) for sp in (1, 4)
+        ]
+    res["grid"] = []
+    for nf, rs, sp in grid:
+        pt = bench_point(nf, rs, sp, args.iters)
+        res["grid"].append(pt)
+        print(
+            f"{nf:>7} faces {rs}^2 {sp} spp: {pt['per_view_fwd_bwd_s'] * 1e3:8.1f} ms/view "
+            f"({pt['kernels_per_view']:.0f} kernels/view), set_mesh {pt['set_mesh_s']:.2f} s",
+            flush=True,
+        )
+    res["peak_rss_mb"] = peak_rss_mb()
+    res["wall_s"] = time.perf_counter() - t0
+    print(f"peak RSS {res['peak_rss_mb']:.0f} MB, {res['wall_s']:.0f} s")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
