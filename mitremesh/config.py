@@ -122,11 +122,13 @@ class RenderConfig:
     Attributes:
         variant: Mitsuba variant; None = $MITREMESH_VARIANT or llvm_ad_rgb.
         spp: samples per pixel of the interior (primal/colour) pass.
-        spp_silhouette: samples per pixel of the projective silhouette pass (0 = no
-            visibility gradients, interior terms only).
+        spp_silhouette: samples of the projective silhouette pass per pixel of projected
+            silhouette length (the MeshRenderer's count; rounded up to a power of two, at
+            least 256 per view); 0 = no visibility gradients, interior terms only.
         background: RGB returned where no surface is hit.
         capacity_growth: vertex/face buffers are padded to the next power of this factor so
             that size changes do not recompile kernels.
+        normal_space: "world" or "camera" (OpenCV camera axes) for the rendered normals.
     """
 
     variant: str | None = None
@@ -134,6 +136,7 @@ class RenderConfig:
     spp_silhouette: int = 1
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     capacity_growth: float = 1.25
+    normal_space: str = "world"
 
 
 @dataclasses.dataclass
