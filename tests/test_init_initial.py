@@ -142,3 +142,20 @@ def test_cli_init(torus, tmp_path, capsys):
     rc = main(["init", "--capture", str(tmp_path), "--depth", str(tmp_path / "none"),
                "--out", str(tmp_path / "x.ply")])  # fmt: skip
     assert rc == 2 and "depth folder not found" in capsys.readouterr().err
+
+
+def test_cli_config_file_and_overrides(tmp_path):
+    from mitremesh.cli import build_parser
+    from mitremesh.cli.init import build_config
+
+    (tmp_path / "init.toml").write_text('voxel_size = 0.01\ncolor = "volume"\ntruncation = 3\n')
+    argv = ["init", "--capture", "c", "--out", "o.ply", "--config", str(tmp_path / "init.toml"),
+            "--bounds", "-1", "-1", "-1", "1", "1", "1", "--keep-largest"]  # fmt: skip
+    cfg = build_config(build_parser().parse_args(argv))
+    assert (cfg.voxel_size, cfg.color, cfg.truncation) == (0.01, "volume", 3.0)
+    assert tuple(cfg.bounds) == (-1, -1, -1, 1, 1, 1) and cfg.keep_largest
+    cfg = build_config(build_parser().parse_args(argv + ["--resolution", "50"]))
+    assert cfg.voxel_size == pytest.approx(0.02)
+    (tmp_path / "bad.toml").write_text("voxels = 3\n")
+    with pytest.raises(ConfigError, match="unknown key 'voxels'"):
+        build_config(build_parser().parse_args(argv[:5] + ["--config", str(tmp_path / "bad.toml")]))
