@@ -11,7 +11,9 @@ Each iteration renders a few photos' views with Mitsuba's ``prb`` integrator and
 ``principled`` BSDF reading the mesh attributes, back-propagates an L2/L1 image loss inside
 the masks to the attribute buffers, adds the gradient of a smoothness term
 ``w · mean ‖L x‖²`` (uniform Laplacian L, computed in numpy), takes an ``mi.ad.Adam`` step
-and clamps the values to their valid ranges.
+and clamps the values to their valid ranges. The result is the mean of the iterates of the
+last part of the run (``RelightConfig.average_from``): with few samples per pixel the
+gradients are noisy, and averaging the iterates removes most of that noise for free.
 """
 
 from __future__ import annotations
@@ -169,6 +171,9 @@ def fit_materials(
     rng = np.random.default_rng(cfg.seed)
     decay = (cfg.lr_final / cfg.lr) ** (1.0 / max(n_iter - 1, 1)) if cfg.lr > 0 else 1.0
     per_iter = min(cfg.views_per_iter, len(views))
+    avg_start = min(int(cfg.average_from * n_iter), n_iter - 1)
+    avg: dict[str, np.ndarray] = {}
+    n_avg = 0
     t0 = time.perf_counter()
     for it in range(n_iter):
         opt.set_learning_rate(cfg.lr * decay**it)
@@ -203,6 +208,11 @@ def fit_materials(
             key = scene.key(name)
             opt[key] = dr.clip(opt[key], *ranges[name])
         scene.params.update(opt)
+        if it >= avg_start:  # iterate averaging: the mean of the last iterates has less noise
+            for name in MI_ATTRS:
+                value = np.asarray(scene.params[scene.key(name)], dtype=np.float64)
+                avg[name] = avg.get(name, 0.0) + value
+            n_avg += 1
         report.losses.append(loss_sum)
         if it % 25 == 0 or it == n_iter - 1:
             log.info("material fit %d/%d: image loss %.5f", it + 1, n_iter, loss_sum)
@@ -211,8 +221,7 @@ def fit_materials(
     out = mesh.copy()
     for name in MI_ATTRS:
         k = MI_ATTRS[name][1]
-        value = np.asarray(scene.params[scene.key(name)], dtype=np.float64).reshape(mesh.V, k)
-        out.set_attr(name, value)
+        out.set_attr(name, (avg[name] / n_avg).reshape(mesh.V, k))
     return out, report
 
 

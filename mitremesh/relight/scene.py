@@ -285,8 +285,8 @@ def attribute_maps(
     pi = scene.ray_intersect_preliminary(ray)
     valid = np.asarray(pi.is_valid())  # sync
     prim = np.where(valid, np.asarray(pi.prim_index), 0).astype(np.int64)
-    uv = np.asarray(pi.prim_uv).T  # (N, 2)
-    t = np.asarray(pi.t)
+    uv = np.where(valid[:, None], np.asarray(pi.prim_uv).T, 0.0)  # (N, 2)
+    t = np.where(valid, np.asarray(pi.t), 0.0)
     bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)  # (N, 3)
     corners = mesh.faces[prim]  # (N, 3)
     h, w = cam.height, cam.width

@@ -1,0 +1,87 @@
+"""``mitremesh relight`` end to end on tiny inputs, and its one-line input errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mitremesh.cli import main
+from mitremesh.io.meshes import load_mesh, save_mesh
+from mitremesh.relight.r3dg import save_r3dg, synthetic_cloud
+from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("relight_cli")
+    mesh = bumpy_sphere(2)
+    for k, v in analytic_materials(mesh.positions).items():
+        mesh.set_attr(k, v)
+    save_r3dg(d / "r3dg.ply", synthetic_cloud(mesh, count=2 * mesh.V))
+    save_mesh(d / "mesh.ply", mesh.with_attrs([]))
+    return d, mesh
+
+
+def test_relight_with_r3dg_cloud(inputs, mi, capsys):
+    d, gt = inputs
+    out = d / "out"
+    code = main(["relight", "--mesh", str(d / "mesh.ply"), "--materials", str(d / "r3dg.ply"),
+                 "--envmap", "sky", "--out", str(out), "--views", "2", "--res", "24",
+                 "--spp", "4", "--rotation", "45"])  # fmt: skip
+    assert code == 0
+    summary = json.loads((out / "relight.json").read_text())
+    assert summary["transfer"]["method"] == "knn" and summary["views"] == 2
+    m = load_mesh(out / "materials.ply")
+    assert m.attrs["base_color"].shape == (gt.V, 3) and m.attrs["roughness"].shape == (gt.V, 1)
+    assert np.abs(m.attrs["base_color"] - gt.attrs["base_color"]).mean() < 0.1
+    assert sorted(p.name for p in (out / "relit" / "sky").iterdir()) == [
+        "view_000.exr", "view_000.png", "view_001.exr", "view_001.png"
+    ]  # fmt: skip
+    scene = mi.load_file(str(out / "scene" / "scene.xml"), spp=4)
+    img = np.asarray(mi.render(scene))
+    assert img.shape == (24, 24, 3) and img.mean() > 0.01
+    assert "mitsuba" in capsys.readouterr().out
+
+
+def test_missing_material_source_is_a_one_line_error(inputs, capsys):
+    d, _ = inputs
+    code = main(["relight", "--mesh", str(d / "mesh.ply"), "--envmap", "sky",
+                 "--out", str(d / "o2")])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert "--materials" in err and len(err.splitlines()) == 1
+
+
+def test_bad_cloud_names_the_missing_field(inputs, capsys):
+    d, _ = inputs
+    save_mesh(d / "not_a_cloud.ply", bumpy_sphere(1))
+    code = main(["relight", "--mesh", str(d / "mesh.ply"), "--materials",
+                 str(d / "not_a_cloud.ply"), "--envmap", "sky", "--out", str(d / "o3")])  # fmt: skip
+    assert code == 2
+    assert "base_color_0" in capsys.readouterr().err
+
+
+def test_missing_envmap_file(inputs, capsys):
+    d, _ = inputs
+    code = main(["relight", "--mesh", str(d / "mesh.ply"), "--materials", str(d / "r3dg.ply"),
+                 "--envmap", str(d / "nope.exr"), "--out", str(d / "o4")])  # fmt: skip
+    assert code == 2
+    assert "nope.exr" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_relight_estimates_from_a_generated_capture(tmp_path, mi):
+    """No cloud: materials estimated from the photos of ``make-scene lit`` (tiny)."""
+    assert main(["make-scene", "lit", str(tmp_path / "lit"), "--views", "4", "--res", "24",
+                 "--lit-spp", "4", "--gt-faces", "3000"]) == 0  # fmt: skip
+    out = tmp_path / "out"
+    code = main(["relight", "--mesh", str(tmp_path / "lit" / "gt.ply"), "--capture",
+                 str(tmp_path / "lit"), "--estimate-iterations", "3", "--envmap", "sky",
+                 "--out", str(out), "--spp", "4", "--no-export"])  # fmt: skip
+    assert code == 0
+    summary = json.loads((out / "relight.json").read_text())
+    assert summary["material_source"] == "estimated from photos"
+    assert summary["fit_iterations"] == 3 and summary["views"] >= 1
+    assert not (out / "scene").exists()

@@ -1,0 +1,86 @@
+"""Material fitting by differentiable path tracing (tiny scene: 162 vertices, 32 px)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mitremesh.config import RelightConfig
+from mitremesh.relight.finetune import colors_from_photos, estimate_materials, fit_materials
+from mitremesh.relight.scene import Envmap
+from mitremesh.relight.synthetic import lit_test_scene, render_views
+
+CFG = dict(spp_train=8, views_per_iter=2, max_depth=3)
+
+
+@pytest.fixture(scope="module")
+def scene(mi):
+    env = Envmap.load("sky")
+    gt, views = lit_test_scene(subdivisions=2, views=6, resolution=32, envmap=env, spp=64,
+                               max_depth=3)  # fmt: skip
+    return gt, views, env
+
+
+def _rmse(a, b):
+    return float(np.sqrt(((a - b) ** 2).mean()))
+
+
+def test_fit_reduces_albedo_error_and_respects_ranges(scene):
+    gt, views, env = scene
+    rng = np.random.default_rng(0)
+    init = gt.copy()
+    init.set_attr("base_color", np.clip(gt.attrs["base_color"] + 0.15, 0, 1))
+    init.set_attr("roughness", np.clip(gt.attrs["roughness"] + rng.normal(0, 0.1, (gt.V, 1)),
+                                       0, 1))  # fmt: skip
+    cfg = RelightConfig(iterations=30, lr=0.06, lr_final=0.01, smooth_weight=0.5, **CFG)
+    out, rep = fit_materials(init, views, env, cfg)
+    before = _rmse(init.attrs["base_color"], gt.attrs["base_color"])
+    after = _rmse(out.attrs["base_color"], gt.attrs["base_color"])
+    assert after < 0.5 * before, (before, after)
+    assert rep.iterations == 30 and len(rep.losses) == 30
+    assert np.mean(rep.losses[-5:]) < np.mean(rep.losses[:5])
+    assert out.attrs["roughness"].min() >= cfg.min_roughness - 1e-6
+    assert 0 <= out.attrs["base_color"].min() and out.attrs["base_color"].max() <= 1
+    np.testing.assert_array_equal(out.attrs["metallic"], init.attrs["metallic"])  # not fitted
+    assert out.V == gt.V and out.positions is not init.positions
+
+
+def test_smoothness_filters_noise(scene):
+    """Transfer-like noise on a constant GT albedo: the Laplacian term removes more of it."""
+    _, views, env = scene
+    gt = scene[0].copy()
+    gt.set_attr("base_color", np.full((gt.V, 3), 0.5))
+    views_gt = render_views(gt, [v.camera for v in views], env, spp=64, max_depth=3)
+    rng = np.random.default_rng(1)
+    init = gt.copy()
+    init.set_attr("base_color", np.clip(0.5 + rng.normal(0, 0.08, (gt.V, 3)), 0, 1))
+    errs = {}
+    for w in (0.0, 5.0):
+        cfg = RelightConfig(iterations=20, lr=0.02, smooth_weight=w, **CFG)
+        out, _ = fit_materials(init, views_gt, env, cfg)
+        errs[w] = _rmse(out.attrs["base_color"], gt.attrs["base_color"])
+    assert errs[5.0] < errs[0.0] < _rmse(init.attrs["base_color"], gt.attrs["base_color"])
+
+
+def test_estimate_from_photo_colours(scene):
+    gt, views, env = scene
+    bare = gt.with_attrs([])
+    col = colors_from_photos(bare, views)
+    assert col.shape == (gt.V, 3) and 0 <= col.min() and col.max() <= 1
+    cfg = RelightConfig(estimate_iterations=30, lr=0.03, **CFG)
+    out, rep = estimate_materials(bare, views, env, cfg)
+    assert rep.albedo_scale != 1.0  # photo colours are shaded radiance, rescaled first
+    err = _rmse(out.attrs["base_color"], gt.attrs["base_color"])
+    init_err = _rmse(np.clip(col * rep.albedo_scale, 0, 1), gt.attrs["base_color"])
+    assert err < 0.75 * init_err, (init_err, err)
+
+
+def test_bad_inputs(scene):
+    gt, views, env = scene
+    with pytest.raises(ValueError, match="no photos"):
+        fit_materials(gt, [], env)
+    with pytest.raises(ValueError, match="loss"):
+        fit_materials(gt, views, env, RelightConfig(loss="huber"))
+    out, rep = fit_materials(gt, views, env, RelightConfig(iterations=0))
+    assert rep.iterations == 0
+    np.testing.assert_array_equal(out.attrs["base_color"], gt.attrs["base_color"])
