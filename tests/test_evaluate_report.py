@@ -1,0 +1,142 @@
+"""``mitremesh eval`` on a tiny generated scene: metrics JSON, HTML report, screenshot."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from mitremesh.config import EvalConfig
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory, mi):
+    from mitremesh.scenegen import SceneConfig, make_scene
+
+    out = tmp_path_factory.mktemp("evalscene")
+    make_scene("band", out, SceneConfig(views=10, resolution=48, spp=2))
+    return out
+
+
+def _fake_stats() -> dict:
+    steps = [
+        {"step": s, "rgb": 0.2 / s, "geo": 0.01, "total": 0.2 / s + 0.01} for s in range(1, 21)
+    ]
+    return {"steps": steps, "vertices": [[0, 1000], [10, 1400], [20, 1500]], "seconds": {}}
+
+
+def test_held_out_views_follow_the_capture_split(scene):
+    from mitremesh.evaluate.harness import held_out_views
+    from mitremesh.io.capture import load_capture
+
+    cap = load_capture(scene)
+    assert held_out_views(cap) == cap.test_ids == [0, 8]
+    assert held_out_views(cap, every=3) == [0, 3, 6, 9]
+    with pytest.raises(ValueError, match="test_every"):
+        held_out_views(cap, every=-1)
+
+
+def test_evaluate_mesh_ranks_gt_above_initial(scene, tmp_path):
+    from mitremesh.evaluate.harness import evaluate_mesh
+    from mitremesh.io.capture import load_capture
+    from mitremesh.io.meshes import load_mesh
+
+    cap = load_capture(scene)
+    gt, init = load_mesh(scene / "gt.ply"), load_mesh(scene / "init.ply")
+    cfg = EvalConfig(spp=2)
+    cfg.chamfer.samples = 20_000
+    res = evaluate_mesh(cap, gt, tmp_path, cfg, gt=gt, initial=init, stats=_fake_stats())
+    ev, ini = res["render"]["evaluated"], res["render"]["initial"]
+    # the GT mesh reproduces the (GT-rendered) photos far better than the coarse mesh
+    assert ev["psnr_masked"] > ini["psnr_masked"] + 1.5
+    assert [r["view"] for r in ev["per_view"]] == [0, 8]
+    cd_gt = res["geometry"]["evaluated"]["chamfer"]["chamfer"]
+    cd_init = res["geometry"]["initial"]["chamfer"]["chamfer"]
+    assert cd_gt < 0.5 * cd_init  # what remains is the sampling noise of 20k samples
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["render"]["evaluated"]["psnr"] == pytest.approx(ev["psnr"])
+    assert saved["evaluated"]["vertices"] == gt.V
+    page = (tmp_path / "report.html").read_text()
+    _check_self_contained(page, n_views=2, initial=True, plots=2)
+
+
+def _check_self_contained(page: str, n_views: int, initial: bool, plots: int) -> None:
+    srcs = re.findall(r'src="([^"]*)"', page)
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert not re.search(r"(href|src)=\"?(https?:|file:|/)", page)
+    assert "<script" not in page
+    per_panel = 5 if initial else 3
+    assert len(srcs) == n_views * per_panel + 1 + plots  # + colour bar + plots
+    for s in srcs:  # every embedded picture decodes as a PNG
+        import base64
+
+        assert base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _chromium():
+    from mitremesh.evaluate.report import find_chromium
+
+    exe = find_chromium()
+    if exe is None and os.geteuid() == 0 and shutil.which("apt-get"):
+        env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+        try:
+            subprocess.run(
+                ["apt-get", "install", "-y", "-q", "chromium"],
+                capture_output=True,
+                timeout=600,
+                env=env,
+            )
+        except (OSError, subprocess.TimeoutExpired):
+            pass
+        exe = find_chromium()
+    if exe is None:
+        pytest.skip("no chromium binary and it could not be installed (apt-get install chromium)")
+    return exe
+
+
+def test_eval_command_report_screenshot(scene, tmp_path):
+    import cv2
+
+    from mitremesh.cli import main
+
+    exe = _chromium()
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    shutil.copy(scene / "init.ply", run_dir / "refined.ply")
+    (run_dir / "stats.json").write_text(json.dumps(_fake_stats()))
+    out, shot = tmp_path / "eval", tmp_path / "shot.png"
+    argv = ["eval", "--capture", str(scene), "--mesh", str(run_dir / "refined.ply")]
+    argv += ["--out", str(out), "--spp", "2", "--samples", "5000", "--no-scene-meshes"]
+    argv += ["--gt", str(scene / "gt.ply"), "--test-every", "5"]
+    assert main(argv) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["test_views"] == [0, 5] and "initial" not in metrics["render"]
+    assert metrics["names"]["stats"].endswith("stats.json")  # found next to the mesh
+    _check_self_contained((out / "report.html").read_text(), n_views=2, initial=False, plots=2)
+
+    from mitremesh.evaluate.report import screenshot
+
+    screenshot(out / "report.html", shot, width=1000, height=1400, chromium=exe)
+    img = cv2.imread(str(shot))[..., ::-1].astype(np.int64)  # RGB
+    assert img.shape[:2] == (1400, 1000)
+    non_white = (img < 235).any(axis=-1).mean()
+    assert 0.05 < non_white < 0.9, f"page looks blank or broken ({non_white:.3f} non-white)"
+    # the heat maps' bright end (inferno: yellow/orange) and the renders' red stripes show
+    hot = (img[..., 0] > 200) & (img[..., 1] > 150) & (img[..., 2] < 130)
+    red = (img[..., 0] > 150) & (img[..., 1] < 80) & (img[..., 2] < 80)
+    assert hot.sum() > 200 and red.sum() > 200
+
+
+def test_eval_command_input_errors(scene, tmp_path, capsys):
+    from mitremesh.cli import main
+
+    base = ["eval", "--capture", str(scene), "--mesh", str(scene / "init.ply")]
+    assert main(base + ["--out", str(tmp_path), "--dtu", str(tmp_path)]) == 2
+    assert "--scan" in capsys.readouterr().err
+    assert main(base[:4] + [str(tmp_path / "nope.ply"), "--out", str(tmp_path)]) == 2
+    assert "nope.ply" in capsys.readouterr().err
