@@ -207,6 +207,9 @@ class OptimConfig:
         clip: component-wise gradient clip at clip·|m1| (after the first step).
         color_lr: Adam learning rate of the vertex colours.
         color_betas: Adam betas of the colours.
+        decay_start: fraction of the iterations after which both learning rates decay
+            linearly (1 = no decay); a quiet final phase removes step noise.
+        decay_final: learning-rate factor reached at the last iteration.
     """
 
     lr: float = 0.3
@@ -218,6 +221,8 @@ class OptimConfig:
     clip: float = 10.0
     color_lr: float = 0.02
     color_betas: tuple[float, float] = (0.9, 0.99)
+    decay_start: float = 0.7
+    decay_final: float = 0.1
 
 
 @dataclasses.dataclass

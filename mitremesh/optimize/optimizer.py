@@ -34,13 +34,26 @@ class AdaptiveOptimizer:
             from checkpoints).
     """
 
-    def __init__(self, cfg: OptimConfig, step: int = 0):
+    def __init__(self, cfg: OptimConfig, step: int = 0, total_steps: int = 0):
         self.cfg = cfg
         self.step_count = int(step)
+        self.total_steps = int(total_steps)
+
+    def decay(self) -> float:
+        """Learning-rate factor of the final phase: 1 until ``decay_start``·total steps, then
+        linear down to ``decay_final`` at the last step (1 when total_steps is unknown)."""
+        cfg = self.cfg
+        if self.total_steps <= 0 or cfg.decay_start >= 1:
+            return 1.0
+        start = cfg.decay_start * self.total_steps
+        if self.step_count <= start:
+            return 1.0
+        t = min(1.0, (self.step_count - start) / max(self.total_steps - start, 1))
+        return 1.0 + t * (cfg.decay_final - 1.0)
 
     def _lr(self) -> float:
         ramp = max(self.cfg.lr_ramp, 1)
-        return self.cfg.lr * min(1.0, self.step_count / ramp)
+        return self.cfg.lr * min(1.0, self.step_count / ramp) * self.decay()
 
     def step_positions(self, mesh: Mesh, grad: np.ndarray, lap: sp.csr_matrix) -> None:
         """Adaptive step of positions from the loss gradient ``grad`` (V, 3).
@@ -74,7 +87,7 @@ class AdaptiveOptimizer:
         m2[:] = b2 * m2 + (1 - b2) * grad * grad
         upd = (m1 / (1 - b1**t)) / (np.sqrt(m2 / (1 - b2**t)) + 1e-8)
         c = mesh.attrs["color"]
-        c[:] = np.clip(c - self.cfg.color_lr * upd, 0.0, 1.0)
+        c[:] = np.clip(c - self.cfg.color_lr * self.decay() * upd, 0.0, 1.0)
 
     def advance(self) -> None:
         """Start a new step (call once per iteration before step_positions/step_colors)."""

@@ -150,7 +150,7 @@ def _refine(
             with timer("density"):
                 update_density(state)
 
-    opt = AdaptiveOptimizer(cfg.optim, step=start)
+    opt = AdaptiveOptimizer(cfg.optim, step=start, total_steps=cfg.iterations)
     reg = Regularizer(state.V, state.faces)
     channels = ["rgb", "alpha"]
     if use_geo:
