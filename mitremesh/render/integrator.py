@@ -99,14 +99,14 @@ def _define_class() -> type:  # noqa: C901 - one class body
         losses drive both colours and geometry. No emitter is needed. Derivatives with
         respect to vertex positions include the visibility (silhouette) terms, sampled on
         the primary silhouette edges by projective sampling; indirect visibility does not
-        exist for this first-hit integrator. Differentiable rendering (``render_forward``
-        / ``render_backward``) requires a ``box`` reconstruction filter and a perspective
-        sensor; the plain primal ``render()`` works with any filter.
+        exist for this first-hit integrator. Differentiable rendering (``render_backward``,
+        i.e. ``mi.render`` + ``dr.backward``) requires a ``box`` reconstruction filter and
+        a perspective sensor; the plain primal ``render()`` works with any filter.
+        Forward-mode differentiation (``render_forward``) is not supported.
 
-        Besides the standard interface, ``render_channels``, ``backward_channels`` and
-        ``forward_channels`` work on the eight channels r, g, b, alpha, depth, nx, ny, nz
-        at once (flat ``(H*W,)`` arrays, no film involved); ``mitremesh.render.renderer``
-        uses them.
+        Besides the standard interface, ``render_channels`` and ``backward_channels`` work
+        on the eight channels r, g, b, alpha, depth, nx, ny, nz at once (flat ``(H*W,)``
+        arrays, no film involved); ``mitremesh.render.renderer`` uses them.
 
         .. tabs::
 
@@ -162,7 +162,10 @@ def _define_class() -> type:  # noqa: C901 - one class body
 
         @staticmethod
         def _sampler(sensor, seed, spp: int):
-            size = sensor.film().crop_size()
+            film = sensor.film()
+            size = film.crop_size()
+            if film.sample_border():
+                size += 2 * film.rfilter().border_size()
             sampler = sensor.sampler().clone()
             sampler.set_sample_count(spp)
             sampler.set_samples_per_wavefront(spp)
@@ -419,34 +422,6 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 scene, sensor, sil_seed, density=spp_sil, px_per_rad=px_per_rad
             )
 
-        def forward_channels(
-            self, scene, sensor, seed=0, spp: int = 1, spp_sil: float = 1, px_per_rad=None
-        ):
-            """Forward-mode derivative image (8 Float of width H*W) for the gradients
-            set on the scene parameters with ``dr.set_grad`` (arguments as in
-            ``backward_channels``)."""
-            self._check_differentiable(sensor)
-            size = sensor.film().crop_size()
-            npix = int(size[0]) * int(size[1])
-            out = [dr.zeros(mi.Float, npix) for _ in range(NUM_CHANNELS)]
-            if spp > 0:
-                values, _, _ = self.trace_interior(scene, sensor, seed, spp, attached=True)
-                with dr.resume_grad():
-                    dr.forward_to(*values, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-                    out = [dr.block_sum(dr.grad(v), spp) * (1.0 / spp) for v in values]
-            if spp_sil > 0:
-                res = self._silhouette(scene, sensor, None, seed, spp_sil, px_per_rad)
-                if res is not None:
-                    delta, weight, pixel, motion, valid = res
-                    with dr.resume_grad():
-                        dr.forward_to(motion, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-                        tangent = dr.grad(motion)
-                    for c in range(NUM_CHANNELS):
-                        dr.scatter_reduce(
-                            dr.ReduceOp.Add, out[c], delta[c] * weight * tangent, pixel, valid
-                        )
-            return out
-
         # ------------------------------------------------- standard film interface
         def _film_map(self, film):
             """Internal channel feeding each film channel after develop()."""
@@ -501,19 +476,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
             self.backward_channels(scene, sensor, grads, seed, sppc, sppp)
 
         def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
-            if isinstance(sensor, int):
-                sensor = scene.sensors()[sensor]
-            film = sensor.film()
-            mapping, _ = self._film_map(film)
-            sppc, sppp = self._spp(sensor, spp)
-            chans = self.forward_channels(scene, sensor, seed, sppc, sppp)
-            size = film.crop_size()
-            npix = int(size[0]) * int(size[1])
-            flat = dr.zeros(mi.Float, npix * len(mapping))
-            base = dr.arange(mi.UInt32, npix) * len(mapping)
-            for k, c in enumerate(mapping):
-                dr.scatter(flat, chans[c], base + k)
-            return mi.TensorXf(flat, shape=(int(size[1]), int(size[0]), len(mapping)))
+            # The BSDF lookup is a virtual call; Dr.Jit cannot forward-propagate into it
+            # from the mesh buffers that it reads implicitly.
+            raise NotImplementedError(
+                "vcolor_projective: forward-mode differentiation is not supported; "
+                "use render_backward (mi.render + dr.backward)"
+            )
 
         def sample(self, *args, **kwargs):
             raise NotImplementedError(

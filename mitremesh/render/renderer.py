@@ -53,7 +53,7 @@ class MeshRenderer:
                 raise ValueError(f"MeshRenderer: cameras[{i}] is {type(c).__name__}, not Camera")
         if cfg.spp < 1 or cfg.spp_silhouette < 0:
             raise ValueError("RenderConfig: spp must be >= 1 and spp_silhouette >= 0")
-        if getattr(cfg, "normal_space", "world") not in ("world", "camera"):
+        if cfg.normal_space not in ("world", "camera"):
             raise ValueError("RenderConfig.normal_space: expected 'world' or 'camera'")
         self.cfg = cfg
         self.cameras = list(cameras)
@@ -64,9 +64,7 @@ class MeshRenderer:
             {
                 "type": "vcolor_projective",
                 "background": [float(b) for b in cfg.background],
-                "normal_space": "camera"
-                if getattr(cfg, "normal_space", "world") == "camera"
-                else "world",
+                "normal_space": cfg.normal_space,
             }
         )
         if not isinstance(self.integrator, _integrator.integrator_class()):
