@@ -182,3 +182,28 @@ def test_dtc_chamfer_scale_units_and_squared():
     assert mm["fscore"] == 0.0 and chamfer_scaled(a, a, ChamferConfig(**base))["fscore"] > 0.99
     with pytest.raises(ValueError, match="unit"):
         chamfer_scaled(a, b, ChamferConfig(unit="inch"))
+
+
+def test_cull_and_millimetres_on_real_dtu_calibration(shared_data):
+    import cv2
+    import trimesh
+
+    from mitremesh.io.capture import load_capture
+
+    cap = load_capture(shared_data / "formats" / "dtu_scan65", downscale=4, skip_missing=True)
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)  # the NeuS unit sphere
+    mesh = Mesh(np.asarray(sphere.vertices), np.asarray(sphere.faces))
+    cams, masks = [v.camera for v in cap.views], [v.mask for v in cap.views]
+    kept = dtu.cull_by_masks(mesh, cams, masks, dilation=24, dilation_width=1600)
+    assert 0.05 * mesh.V < kept.V < 0.95 * mesh.V
+    r = round(24 * cams[0].width / 1600)
+    for cam, mask in zip(cams, masks):
+        grown = cv2.dilate(mask.astype(np.uint8), dtu.disk_kernel(r)) > 0
+        uv, z = cam.project(kept.positions)
+        px = np.floor(uv).astype(int)
+        inside = (z > 0) & (px >= 0).all(1) & (px[:, 0] < cam.width) & (px[:, 1] < cam.height)
+        assert grown[px[inside, 1], px[inside, 0]].all()
+    mm = dtu.apply_scale_mat(kept.positions, cap.meta["scale_mats"][0])
+    s = cap.meta["scale_mats"][0]
+    radius = np.linalg.norm(mm - s[:3, 3], axis=1)
+    np.testing.assert_allclose(radius, s[0, 0], rtol=1e-6)  # the unit sphere in mm
