@@ -162,23 +162,15 @@ def _render_lit(scene, cam: Camera, spp: int, seed: int) -> tuple[np.ndarray, np
 # ---------------------------------------------------------------------------------------
 
 
-def _upright(cam: Camera, up: np.ndarray) -> Camera:
-    """``cam`` rolled by 180° about its view axis when its image "down" axis points up."""
-    if float(cam.c2w[:3, 1] @ up) <= 0:
-        return cam
-    return cam.with_c2w(cam.c2w @ np.diag([-1.0, -1.0, 1.0, 1.0]))
-
-
 def scene_cameras(mesh: Mesh, cfg: SceneConfig) -> list[Camera]:
     """``cfg.views`` upright orbit cameras (y up) whose view fits ``mesh``'s bounding sphere."""
     lo, hi = bounding_box(mesh.positions)
     center = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(mesh.positions - center, axis=1).max())
     dist = radius / math.sin(math.radians(cfg.fov_deg) / 2) * 1.1
-    cams = orbit_cameras(
+    return orbit_cameras(
         cfg.views, dist, cfg.resolution, cfg.resolution, cfg.fov_deg, center, seed=cfg.seed
     )
-    return [_upright(c, np.array([0.0, 1.0, 0.0])) for c in cams]
 
 
 def load_envmap(path: str | os.PathLike | None) -> tuple[np.ndarray, str]:

@@ -271,3 +271,13 @@ def test_dtu_synthetic_decomposition(tmp_path):
     np.savez(tmp_path / "bad.npz", foo=np.eye(4))
     with pytest.raises(FormatError, match="world_mat"):
         load_dtu(tmp_path / "bad.npz", 320, 240)
+
+
+def test_look_at_is_upright():
+    """A point above the target projects above the image centre (no 180° roll)."""
+    from mitremesh.io.camera import Camera, look_at
+
+    cam = Camera(100.0, 100.0, 50.0, 50.0, 100, 100, look_at([0, 0, 5], [0, 0, 0], [0, 1, 0]))
+    uv, z = cam.project(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]))
+    assert uv[0, 1] < 50 and z[0] > 0  # above -> smaller row index
+    assert uv[1, 0] > 50  # +x (right, seen from +z) -> larger column index
