@@ -275,8 +275,6 @@ def test_dtu_synthetic_decomposition(tmp_path):
 
 def test_look_at_is_upright():
     """A point above the target projects above the image centre (no 180° roll)."""
-    from mitremesh.io.camera import Camera, look_at
-
     cam = Camera(100.0, 100.0, 50.0, 50.0, 100, 100, look_at([0, 0, 5], [0, 0, 0], [0, 1, 0]))
     uv, z = cam.project(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]))
     assert uv[0, 1] < 50 and z[0] > 0  # above -> smaller row index
