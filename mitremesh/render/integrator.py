@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from .. import backend
+from .scene import NO_FACE
 
 #: Channel layout of every internal pass (each channel is a flat (H*W,) array).
 CHANNELS = ("r", "g", "b", "alpha", "depth", "nx", "ny", "nz")
@@ -248,13 +249,75 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 return None
             return parts, mi.DiscreteDistribution(mi.Float(shape_weights)), angle
 
-        def sample_silhouette(self, scene, sensor, seed, spp=None, density=None, px_per_rad=None):
+        def _edge_distribution(self, sensor, edges):
+            """Silhouette edges of a mesh from its edge table (see scene.silhouette_edge_table).
+
+            The viewpoint is opaque, so a new camera compiles no kernel.
+
+            Returns:
+                None or (edge ids (UInt32), DiscreteDistribution over them, angle in rad).
+            """
+            _, pos, rows = edges
+            vp = dr.slice(sensor.world_transform() @ mi.Point3f(0.0))
+            vp = mi.Point3f(*[dr.opaque(mi.Float, float(vp[i])) for i in range(3)])
+            with dr.suspend_grad():
+                pos = dr.detach(pos)
+                p0 = dr.gather(mi.Point3f, pos, rows[0])
+                p1 = dr.gather(mi.Point3f, pos, rows[1])
+                q0 = dr.gather(mi.Point3f, pos, rows[2])
+                boundary = rows[3] == NO_FACE
+                q1 = dr.gather(mi.Point3f, pos, dr.select(boundary, rows[2], rows[3]))
+                to_p0 = p0 - vp
+                s0 = dr.dot(dr.cross(p1 - p0, q0 - p0), to_p0)
+                s1 = dr.dot(dr.cross(p0 - p1, q1 - p1), to_p0)
+                weight = dr.unit_angle(dr.normalize(to_p0), dr.normalize(p1 - vp))
+                weight = dr.select(boundary | (s0 * s1 <= 0), weight, 0.0)
+                ids = dr.compress(weight > 0)  # sync
+                if dr.width(ids) == 0:
+                    return None
+                distr = mi.DiscreteDistribution(dr.gather(mi.Float, weight, ids))
+                return ids, distr, float(distr.sum()[0])
+
+        def _edge_sample(self, edges, ids, distr, origin, sample):
+            """SilhouetteSample3f on the edges ``ids`` (same fields as Mitsuba's mesh
+            ``sample_precomputed_silhouette``)."""
+            shape, pos, rows = edges
+            pos = dr.detach(pos)
+            k, pmf = distr.sample_pmf(sample.x)
+            e = dr.gather(mi.UInt32, ids, k)
+            p0 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[0], e))
+            p1 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[1], e))
+            q0 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[2], e))
+            dedge = dr.gather(mi.UInt32, rows[4], e)
+            t = sample.y
+            ss = dr.zeros(mi.SilhouetteSample3f, dr.width(t))
+            ss.p = dr.lerp(p0, p1, t)
+            ss.d = dr.normalize(ss.p - origin)
+            ss.silhouette_d = dr.normalize(p1 - p0)
+            ss.pdf = pmf * dr.rsqrt(dr.squared_norm(p1 - p0))
+            n = dr.normalize(dr.cross(ss.d, ss.silhouette_d))
+            ss.n = dr.select(dr.dot(n, q0 - ss.p) > 0, -n, n)
+            face, corner = dedge // 3, dedge % 3
+            ss.prim_index = face
+            uv = dr.select(corner == 0, mi.Point2f(t, 0.0), mi.Point2f(1.0 - t, t))
+            ss.uv = dr.select(corner == 2, mi.Point2f(0.0, 1.0 - t), uv)
+            ss.shape = mi.ShapePtr(shape)
+            ss.discontinuity_type = mi.UInt32(int(mi.DiscontinuityFlags.PerimeterType))
+            return ss
+
+        def sample_silhouette(
+            self, scene, sensor, seed, spp=None, density=None, px_per_rad=None, edges=None
+        ):
             """Projective samples on the primary silhouette.
 
             The sample count is ``spp`` per image pixel (Mitsuba's convention), or, when
             ``density`` is given, ``density`` per pixel of silhouette length (the edges'
             angular length times ``px_per_rad``), rounded up to a power of two (>= 256)
-            so that only a few kernel sizes occur.
+            so that only a few kernel sizes occur. With ``edges = (mesh shape, its
+            vertex position buffer, the 5 UInt32 rows of scene.silhouette_edge_table)``
+            the silhouette of that mesh is found from the table (faster, no per-camera
+            kernels); otherwise Mitsuba's shape silhouette API is used for every
+            differentiated shape.
 
             Returns:
                 None when nothing is differentiated or no silhouette is in view, else
@@ -263,10 +326,18 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 pixel, ``pixel`` the film pixel, ``motion`` the AD-attached normal
                 velocity of the silhouette point, ``valid`` the usable samples.
             """
-            dists = self._silhouette_distributions(scene, sensor)
-            if dists is None:
-                return None
-            parts, shape_distr, angle = dists
+            if edges is None:
+                dists = self._silhouette_distributions(scene, sensor)
+                if dists is None:
+                    return None
+                parts, shape_distr, angle = dists
+            else:
+                if len(scene.silhouette_shapes()) == 0:
+                    return None
+                dists = self._edge_distribution(sensor, edges)
+                if dists is None:
+                    return None
+                ids, edge_distr, angle = dists
             film_size = sensor.film().crop_size()
             npix = int(film_size[0]) * int(film_size[1])
             if density is None:
@@ -281,21 +352,24 @@ def _define_class() -> type:  # noqa: C901 - one class body
             with dr.suspend_grad():
                 origin = sensor.world_transform() @ mi.Point3f(0.0)
                 sample = sampler.next_2d()
-                shape_idx, sx, shape_pmf = shape_distr.sample_reuse_pmf(sample.x)
-
-                def sample_part(k, sx, sy, shape_pmf, active):
-                    shape, indices, distr = parts[k]
-                    idx, pmf = distr.sample_pmf(sx, active)
-                    edge = dr.gather(mi.UInt32, indices, idx, active)
-                    ss = shape.sample_precomputed_silhouette(origin, edge, sy, active)
-                    ss.pdf *= pmf * shape_pmf
-                    return ss
-
-                if len(parts) == 1:
-                    ss = sample_part(0, sx, sample.y, shape_pmf, mi.Bool(True))
+                if edges is not None:
+                    ss = self._edge_sample(edges, ids, edge_distr, origin, sample)
                 else:
-                    funcs = [(lambda *a, _k=k: sample_part(_k, *a)) for k in range(len(parts))]
-                    ss = dr.switch(shape_idx, funcs, sx, sample.y, shape_pmf, mi.Bool(True))
+                    shape_idx, sx, shape_pmf = shape_distr.sample_reuse_pmf(sample.x)
+
+                    def sample_part(k, sx, sy, shape_pmf, active):
+                        shape, indices, distr = parts[k]
+                        idx, pmf = distr.sample_pmf(sx, active)
+                        edge = dr.gather(mi.UInt32, indices, idx, active)
+                        ss = shape.sample_precomputed_silhouette(origin, edge, sy, active)
+                        ss.pdf *= pmf * shape_pmf
+                        return ss
+
+                    if len(parts) == 1:
+                        ss = sample_part(0, sx, sample.y, shape_pmf, mi.Bool(True))
+                    else:
+                        funcs = [(lambda *a, _k=k: sample_part(_k, *a)) for k in range(len(parts))]
+                        ss = dr.switch(shape_idx, funcs, sx, sample.y, shape_pmf, mi.Bool(True))
                 valid = ss.is_valid() & (ss.pdf > 0)
                 jac = self.proj_detail.sensor_jacobian(sensor, ss)
 
@@ -362,6 +436,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
             sil_seed=None,
             px_per_rad=None,
             hits=None,
+            edges=None,
         ):
             """Accumulate parameter gradients for image gradients ``grads``.
 
@@ -395,7 +470,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                         loss = term if loss is None else loss + term
                 outputs.append(loss)
             if spp_sil > 0:
-                res = self._silhouette(scene, sensor, sil_seed, seed, spp_sil, px_per_rad)
+                res = self._silhouette(scene, sensor, sil_seed, seed, spp_sil, px_per_rad, edges)
                 if res is not None:
                     delta, weight, pixel, motion, valid = res
                     with dr.suspend_grad():
@@ -414,12 +489,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
                     dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput
                 )
 
-        def _silhouette(self, scene, sensor, sil_seed, seed, spp_sil, px_per_rad):
+        def _silhouette(self, scene, sensor, sil_seed, seed, spp_sil, px_per_rad, edges):
             sil_seed = seed if sil_seed is None else sil_seed
             if px_per_rad is None:
-                return self.sample_silhouette(scene, sensor, sil_seed, spp=spp_sil)
+                return self.sample_silhouette(scene, sensor, sil_seed, spp=spp_sil, edges=edges)
             return self.sample_silhouette(
-                scene, sensor, sil_seed, density=spp_sil, px_per_rad=px_per_rad
+                scene, sensor, sil_seed, density=spp_sil, px_per_rad=px_per_rad, edges=edges
             )
 
         # ------------------------------------------------- standard film interface

@@ -196,6 +196,7 @@ class MeshRenderer:
             sil_seed=sil_seed,
             px_per_rad=cam.fx,
             hits=hits,
+            edges=(self._scene.scene.shapes()[0], self._scene.positions_var, self._scene.edges),
         )
         dr.eval(dr.grad(self._scene.positions_var), dr.grad(self._scene.colors_var))  # sync
 

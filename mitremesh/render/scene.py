@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import backend
 from ..backend import keys
+from ..geometry import unique_edges
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +83,41 @@ def pad_mesh(
     fac = np.full((face_capacity, 3), vertex_capacity - 1, np.uint32)
     fac[:n_f] = faces
     return pos.ravel(), fac.ravel(), col.ravel()
+
+
+#: Marks a boundary edge (no second face) in the silhouette edge table.
+NO_FACE = 0xFFFFFFFF
+
+
+def silhouette_edge_table(faces: np.ndarray) -> np.ndarray:
+    """Undirected edges with their two faces, for silhouette detection.
+
+    Args:
+        faces: (F, 3) int.
+
+    Returns:
+        (5, E) uint32 rows: v0, v1 (the edge, oriented as in its first face f0), o0 (the
+        vertex of f0 opposite the edge), o1 (the opposite vertex of the second face, or
+        NO_FACE on boundary and non-manifold edges) and 3 * f0 + (corner of v0 in f0).
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    _, face_edges = unique_edges(f)
+    e_of_h = face_edges.ravel()  # (3F,) edge of half-edge h = 3 * face + corner
+    n_e = int(e_of_h.max()) + 1
+    order = np.argsort(e_of_h, kind="stable")
+    first = np.searchsorted(e_of_h[order], np.arange(n_e))
+    count = np.bincount(e_of_h, minlength=n_e)
+    h0 = order[first]
+    h1 = order[np.minimum(first + 1, len(order) - 1)]
+    f0, c0 = np.divmod(h0, 3)
+    f1, c1 = np.divmod(h1, 3)
+    table = np.empty((5, n_e), np.uint32)
+    table[0] = f[f0, c0]
+    table[1] = f[f0, (c0 + 1) % 3]
+    table[2] = f[f0, (c0 + 2) % 3]
+    table[3] = np.where(count == 2, f[f1, (c1 + 2) % 3], NO_FACE)
+    table[4] = h0
+    return table
 
 
 def to_drjit(cls, array: np.ndarray, dtype) -> object:
@@ -155,6 +191,9 @@ class MeshScene:
         self.vertex_capacity = 0
         self.face_capacity = 0
         self.requires_grad = False
+        self.edges = None  # 5 UInt32 rows of silhouette_edge_table, see update()
+        self.edge_capacity = 0
+        self._edge_key: tuple | None = None
         self._k_pos = keys.shape_key(SHAPE_ID, keys.VERTEX_POSITIONS)
         self._k_faces = keys.shape_key(SHAPE_ID, keys.FACES)
         self._k_color = keys.attribute_key(SHAPE_ID, keys.VERTEX_COLOR)
@@ -206,6 +245,28 @@ class MeshScene:
         self.n_vertices, self.n_faces = n_v, n_f
         self.vertex_capacity, self.face_capacity = vcap, fcap
         self.requires_grad = requires_grad
+        if requires_grad:
+            self._update_edges(faces)
+
+    def _update_edges(self, faces: np.ndarray) -> None:
+        """Rebuild the silhouette edge table when the topology or the capacities change.
+
+        Padding edges are zero-length edges on the sink vertex (never silhouettes).
+        """
+        mi = self.mi
+        key = (self.vertex_capacity, self.face_capacity, len(faces))
+        if self._edge_key is not None and self._edge_key[0] == key:
+            if np.array_equal(self._edge_key[1], faces):
+                return
+        rows = silhouette_edge_table(faces)
+        ecap = choose_capacity(rows.shape[1], self.edge_capacity or None, self.growth)
+        table = np.empty((5, ecap), np.uint32)
+        table[:4] = self.vertex_capacity - 1
+        table[4] = 3 * (self.face_capacity - 1)
+        table[:, : rows.shape[1]] = rows
+        self.edges = [to_drjit(mi.UInt32, row, np.uint32) for row in table]
+        self.edge_capacity = ecap
+        self._edge_key = (key, faces.copy())
 
     def update_colors(self, colors: np.ndarray) -> None:
         """Replace only the vertex colours (same V; no BVH rebuild)."""
