@@ -11,7 +11,13 @@ from _render_scenes import camera, sphere, weights
 from mitremesh.config import RenderConfig
 from mitremesh.io.camera import Camera
 from mitremesh.render.renderer import MeshRenderer
-from mitremesh.render.scene import bucket_capacity, choose_capacity, pad_mesh
+from mitremesh.render.scene import (
+    NO_FACE,
+    bucket_capacity,
+    choose_capacity,
+    pad_mesh,
+    silhouette_edge_table,
+)
 
 RES = 32
 
@@ -159,6 +165,19 @@ def test_capacity_buckets():
     assert pos.shape == (24,) and fac.reshape(-1, 3)[1:].tolist() == [[7, 7, 7]] * 3
     with pytest.raises(ValueError, match="too small"):
         pad_mesh(np.ones((3, 3)), np.array([[0, 1, 2]]), np.ones((3, 3)), 3, 1)
+
+
+def test_silhouette_edge_table():
+    v, f, _ = _quad()
+    t = silhouette_edge_table(f).astype(np.int64)
+    assert t.shape == (5, 5)
+    assert (t[3] == NO_FACE).sum() == 4  # the diagonal is the only interior edge
+    for v0, v1, o0, o1, dedge in t.T:
+        face, corner = divmod(int(dedge), 3)
+        assert tuple(np.roll(f[face], -corner)) == (v0, v1, o0)
+        if o1 != NO_FACE:
+            rot = [tuple(np.roll(x, k)) for x in f for k in range(3)]
+            assert (v1, v0, o1) in rot
 
 
 def test_no_kernel_recompiles_after_warm_up():

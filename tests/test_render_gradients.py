@@ -12,6 +12,7 @@ import pytest
 from _render_scenes import camera, finite_difference, gradient, sphere, weights
 
 from mitremesh.config import RenderConfig
+from mitremesh.io.camera import Camera
 from mitremesh.render.renderer import MeshRenderer
 
 RES = 40
@@ -115,3 +116,29 @@ def test_interior_only_fails_silhouette_check(scene):
     fd, ad, err, ok = _check(r, scene, dv, np.zeros_like(dv), channels, h, rtol)
     assert not ok, f"interior-only AD {ad:.3f} unexpectedly matches FD {fd:.3f}"
     assert abs(ad - fd) > 0.15 * abs(fd)
+
+
+def test_open_quad_boundary_translation_matches_analytic():
+    """A fronto-parallel square translated along x: d/dtx sum(ramp * alpha) has the closed
+    form (f/z) * h_px * w_px / W (only its boundary edges move; rtol 0.03)."""
+    res = 48
+    f_px = 0.5 * res / np.tan(np.radians(20))
+    c2w = np.eye(4)
+    c2w[2, 3] = -3.0
+    cam = Camera(f_px, f_px, res / 2, res / 2, res, res, c2w, 0.1, 10.0)
+    s = 0.5
+    v = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0.0]]) + [0.05, 0.02, 0]
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    r = MeshRenderer([cam], RenderConfig(spp=4, spp_silhouette=1024))
+    r.set_mesh(v, f, np.full((4, 3), 0.5))
+    yy, xx = np.mgrid[0:res, 0:res]
+    ramp = ((xx + 0.5 * yy) / res).astype(np.float32)
+    width_px = f_px * 2 * s / 3.0
+    exact = {0: (f_px / 3) * width_px * width_px / res, 1: 0.5 * (f_px / 3) * width_px**2 / res}
+    for axis, ref in exact.items():
+        vals = []
+        for seed in range(16):
+            r.render(0, channels=("alpha",), seed=seed)
+            r.backward(0, {"alpha": ramp}, seed=seed)
+            vals.append(r.gradients()[0][:, axis].sum())
+        assert abs(np.mean(vals) - ref) < 0.03 * ref, (axis, np.mean(vals), ref)
