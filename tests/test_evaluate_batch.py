@@ -97,6 +97,14 @@ def test_finished_jobs_are_skipped_and_bad_jobs_fail(tmp_path):
     assert json.loads((tmp_path / "b.json").read_text())["jobs"][1]["name"] == "no_geo"
     # more iterations in the manifest: no longer finished
     assert not batch.is_finished(batch.load_manifest(_write(tmp_path, iterations=6))[0])
+    # outputs recorded with other settings are stale; the same settings are finished
+    spec = batch._spec(jobs[0], batch.job_config(jobs[0]))
+    (Path(jobs[0].out) / "job.json").write_text(json.dumps(spec))
+    assert batch.is_finished(jobs[0])
+    changed = _write(tmp_path).read_text().replace('"render.spp" = 2', '"render.spp" = 3')
+    (tmp_path / "jobs.toml").write_text(changed)
+    stale = batch.load_manifest(tmp_path / "jobs.toml")[0]
+    assert batch.spec_changed(stale) and not batch.is_finished(stale)
     # evaluation missing: not finished
     os.unlink(Path(jobs[0].out) / "eval" / "metrics.json")
     assert not batch.is_finished(jobs[0])

@@ -22,8 +22,10 @@ Each job writes ``OUT/<name>/job_config.toml`` (preset or ``config`` file + over
 runs ``mitremesh refine`` and then ``mitremesh eval`` (into ``OUT/<name>/eval``) as child
 processes, logging to ``OUT/<name>/job.log``. A job is *finished* when its ``stats.json``
 holds a summary for the configured number of steps (and, with eval, ``eval/metrics.json``
-exists): re-running the manifest skips it. An unfinished job with a checkpoint continues
-from it (``--resume``). Jobs run in a local thread pool of child processes, or as Ray tasks
+exists) and its ``job.json`` records the same settings: re-running the manifest skips it.
+An unfinished job with a checkpoint of the same settings continues from it
+(``--resume``; raising ``iterations`` continues a finished run); changed settings start
+the job over. Jobs run in a local thread pool of child processes, or as Ray tasks
 (:func:`run_batch` with ``ray_address``; the ``ray`` extra), which run the same
 :func:`run_job` on the cluster's workers; paths must then be visible to every worker.
 """
@@ -50,6 +52,7 @@ JOB_KEYS = {"name", "capture", "mesh", "gt", "preset", "config", "overrides", "a
 JOB_KEYS |= {"eval", "eval_args"}
 TOP_KEYS = {"out", "job", "preset", "config", "overrides", "args", "eval", "eval_args"}
 JOB_CONFIG = "job_config.toml"
+JOB_SPEC = "job.json"
 SUMMARY = "batch.json"
 _PKG_ROOT = str(Path(__file__).resolve().parents[2])
 
@@ -175,14 +178,38 @@ def _read_json(path: Path) -> dict | None:
         return None
 
 
-def is_finished(job: Job, iterations: int | None = None) -> bool:
-    """True when the job's outputs are complete for ``iterations`` steps (see module doc)."""
-    out = Path(job.out)
+def _spec(job: Job, cfg: RefineConfig) -> dict:
+    """What decides a job's result apart from its step count (kept in ``job.json``)."""
+    c = config_mod.to_dict(cfg)
+    c.pop("iterations")
+    spec = {"config": c, "args": list(job.args), "capture": job.capture, "mesh": job.mesh}
+    return json.loads(json.dumps({**spec, "gt": job.gt}))  # tuples -> lists, as stored
+
+
+def spec_changed(job: Job, cfg: RefineConfig | None = None) -> bool:
+    """True when ``job.json`` records other settings than the job's (a stale output)."""
+    saved = _read_json(Path(job.out) / JOB_SPEC)
+    return saved is not None and saved != _spec(job, cfg or job_config(job))
+
+
+def _refined(out: Path, iterations: int) -> bool:
     stats = _read_json(out / "stats.json")
     if not stats or "summary" not in stats or not (out / "refined.ply").is_file():
         return False
-    iterations = job_config(job).iterations if iterations is None else iterations
-    if len(stats.get("steps", [])) != iterations:
+    return len(stats.get("steps", [])) == iterations
+
+
+def is_finished(job: Job, cfg: RefineConfig | None = None) -> bool:
+    """True when the job's outputs are complete and were made with its settings.
+
+    Complete: ``stats.json`` holds a summary of ``iterations`` steps, ``refined.ply``
+    exists and, with eval, so does ``eval/metrics.json``. Outputs whose ``job.json``
+    records other settings (config, flags, inputs) are not finished; outputs without a
+    ``job.json`` (made outside a batch) are taken as they are.
+    """
+    cfg = cfg or job_config(job)
+    out = Path(job.out)
+    if spec_changed(job, cfg) or not _refined(out, cfg.iterations):
         return False
     if job.eval:
         metrics = _read_json(out / "eval" / "metrics.json")
@@ -232,16 +259,18 @@ def run_job(job: Job | dict) -> dict:
     out = Path(job.out)
     status = {"name": job.name, "out": job.out, "pid": os.getpid()}
     cfg = job_config(job)
-    if is_finished(job, cfg.iterations):
+    if is_finished(job, cfg):
         return {**status, "status": "skipped", **_summary(job)}
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "job.log"
-    stats = _read_json(out / "stats.json")
-    refined = stats is not None and len(stats.get("steps", [])) == cfg.iterations
-    refined = refined and "summary" in stats and (out / "refined.ply").is_file()
-    if not refined:
+    changed = spec_changed(job, cfg)
+    if changed:
+        log.info("job %s: settings changed since the last run; starting over", job.name)
+    if changed or not _refined(out, cfg.iterations):
         config_mod.save(cfg, out / JOB_CONFIG)
-        resume = (out / "checkpoint.npz").is_file()
+        write_text_atomic(out / JOB_SPEC, json.dumps(_spec(job, cfg), indent=1))
+        # a checkpoint of other settings must not be continued
+        resume = (out / "checkpoint.npz").is_file() and not changed
         status["resumed"] = resume
         rc = _run(refine_command(job, resume), log_path)
         if rc != 0:
