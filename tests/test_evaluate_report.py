@@ -140,3 +140,48 @@ def test_eval_command_input_errors(scene, tmp_path, capsys):
     assert "--scan" in capsys.readouterr().err
     assert main(base[:4] + [str(tmp_path / "nope.ply"), "--out", str(tmp_path)]) == 2
     assert "nope.ply" in capsys.readouterr().err
+
+
+def test_eval_command_dtu_protocol_on_fabricated_reference(scene, tmp_path):
+    """--dtu/--scan read ObsMask/Plane/STL files; an uncoloured mesh gets photo colours."""
+    from scipy.io import savemat
+
+    from mitremesh.cli import main
+    from mitremesh.io.meshes import load_mesh, save_mesh
+    from mitremesh.io.ply import write_ply
+    from mitremesh.mesh import Mesh
+
+    gt = load_mesh(scene / "gt.ply")
+    # the band's scene units are read as millimetres: observe its whole bounding box
+    lo, hi = gt.positions.min(0) - 0.5, gt.positions.max(0) + 0.5
+    res = 0.05
+    shape = tuple(int(n) for n in np.ceil((hi - lo) / res) + 1)
+    root = tmp_path / "dtu"
+    (root / "ObsMask").mkdir(parents=True)
+    (root / "Points" / "stl").mkdir(parents=True)
+    savemat(
+        root / "ObsMask" / "ObsMask3_10.mat",
+        {"ObsMask": np.ones(shape, bool), "BB": np.stack([lo, hi]), "Res": res},
+    )
+    savemat(root / "ObsMask" / "Plane3.mat", {"P": np.array([[0.0], [1.0], [0.0], [100.0]])})
+    pts = gt.positions.astype(np.float32)
+    write_ply(
+        root / "Points" / "stl" / "stl003_total.ply",
+        {"vertex": {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}},
+    )
+    plain = tmp_path / "plain.ply"
+    save_mesh(plain, Mesh(gt.positions, gt.faces))
+    out = tmp_path / "eval"
+    argv = ["eval", "--capture", str(scene), "--mesh", str(plain), "--out", str(out)]
+    argv += ["--dtu", str(root), "--scan", "3", "--spp", "2", "--no-report"]
+    assert main(argv) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    d = m["geometry"]["evaluated"]["dtu"]
+    assert d["n_gt"] == gt.V and d["n_gt_above"] == gt.V
+    # the GT surface against its own vertices: well below the 0.2 mm sample spacing + edges
+    edge = np.linalg.norm(gt.positions[gt.faces[:, 0]] - gt.positions[gt.faces[:, 1]], axis=1)
+    assert d["accuracy"] < edge.mean() and d["completeness"] < 0.2
+    # scene.json supplied the initial mesh: the GT surface scores better than it
+    assert d["overall"] < m["geometry"]["initial"]["dtu"]["overall"]
+    assert m["render"]["evaluated"]["psnr_masked"] > 17  # colours estimated from the photos
+    assert not (out / "report.html").exists()
