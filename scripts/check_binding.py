@@ -15,7 +15,7 @@ Usage:
     python scripts/check_binding.py --sphere                      # coloured icosphere
     python scripts/check_binding.py --scene scenes/band           # generated scene (gt.ply)
     python scripts/check_binding.py --mesh m.ply --views 8 --res 256
-    python scripts/check_binding.py --sphere --normal-scale mean 0.1 0.3
+    python scripts/check_binding.py --sphere --normal-scale mean 0.1 --scale-factor 1 0.6
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from mitremesh.gaussians import bind_gaussians
+from mitremesh.gaussians.binding import DEFAULT_SCALE_FACTOR
 from mitremesh.geometry import bbox_diagonal
 from mitremesh.io.camera import Camera, orbit_cameras
 from mitremesh.mesh import Mesh
@@ -62,7 +63,8 @@ def load_inputs(args) -> tuple[Mesh, list[Camera], str]:
         )
         mesh = load_mesh(root / meta.get("gt_mesh", "gt.ply"))
         cap = load_capture(root)
-        views = [cap.views[i] for i in (cap.test_ids or range(len(cap.views)))][: args.views]
+        pick = np.unique(np.linspace(0, len(cap.views) - 1, args.views).round().astype(int))
+        views = [cap.views[i] for i in pick]  # evenly spread over the orbit
         cams = [v.camera.scaled(args.res / max(v.camera.width, v.camera.height)) for v in views]
         return mesh, cams, str(root)
     if args.mesh:
@@ -145,10 +147,17 @@ def compare(mesh_img: dict, gs_img: dict) -> dict:
     }
 
 
-def check(mesh: Mesh, cams: list[Camera], normal_scale, spp: int, mesh_imgs: list[dict]) -> dict:
+def check(
+    mesh: Mesh,
+    cams: list[Camera],
+    normal_scale,
+    scale_factor: float,
+    spp: int,
+    mesh_imgs: list[dict],
+) -> dict:
     from mitremesh.render.gaussians import GaussianRenderer
 
-    g = bind_gaussians(mesh, normal_scale=normal_scale)
+    g = bind_gaussians(mesh, normal_scale=normal_scale, scale_factor=scale_factor)
     t0 = time.perf_counter()
     renderer = GaussianRenderer(g)
     t_build = time.perf_counter() - t0
@@ -159,6 +168,7 @@ def check(mesh: Mesh, cams: list[Camera], normal_scale, spp: int, mesh_imgs: lis
     keys = views[0].keys()
     return {
         "normal_scale": normal_scale,
+        "scale_factor": scale_factor,
         "mean": {k: float(np.mean([v[k] for v in views])) for k in keys},
         "min": {k: float(np.min([v[k] for v in views])) for k in keys},
         "views": views,
@@ -179,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spp", type=int, default=8)
     ap.add_argument("--normal-scale", nargs="+", default=["0.1"],
                     help="normal-axis conventions: 'mean' or fractions of s3")  # fmt: skip
+    ap.add_argument("--scale-factor", nargs="+", type=float, default=[DEFAULT_SCALE_FACTOR],
+                    help="std dev / edge length values to check (1 = DESIGN §9 literally)")  # fmt: skip
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args(argv)
     mesh, cams, source = load_inputs(args)
@@ -192,7 +204,11 @@ def main(argv: list[str] | None = None) -> int:
         "resolution": [cams[0].width, cams[0].height],
         "spp": args.spp,
         "mesh_renderer": which,
-        "results": [check(mesh, cams, ns, args.spp, mesh_imgs) for ns in conventions],
+        "results": [
+            check(mesh, cams, ns, sf, args.spp, mesh_imgs)
+            for sf in args.scale_factor
+            for ns in conventions
+        ],
     }
     text = json.dumps(result, indent=2)
     print(text)

@@ -150,3 +150,23 @@ def test_empty_and_bad_channels(mi):
         g, [camera(size=8), camera(eye=(3.0, 0, 0), size=8)], channels=("alpha",)
     )
     assert len(outs) == 2 and all(o["alpha"].max() > 0.3 for o in outs)
+
+
+def test_reused_sensor_equals_fresh_one_and_projects_like_camera(mi):
+    """Cameras of one size share a sensor updated in place (no recompiles): the result must
+    equal a fresh renderer's, and a small Gaussian must land where Camera.project says."""
+    from mitremesh.render.gaussians import GaussianRenderer
+
+    point = np.array([[0.3, -0.2, 0.1]])
+    g = Gaussians(point, np.full((1, 3), 0.01), [[1.0, 0, 0, 0]], [0.9], np.zeros((1, 1, 3)))
+    a = Camera(50, 50, 24, 24, 48, 48, look_at((0.0, 0.0, 3.0), (0.0, 0.0, 0.0)))
+    b = Camera(70, 70, 20, 29, 48, 48, look_at((1.0, 1.0, 2.0), (0.0, 0.0, 0.0)))
+    shared = GaussianRenderer(g)
+    shared.render(a, channels=("alpha",))
+    reused = shared.render(b, spp=16, channels=("alpha", "depth"))
+    fresh = GaussianRenderer(g).render(b, spp=16, channels=("alpha", "depth"))
+    np.testing.assert_allclose(reused["alpha"], fresh["alpha"], atol=1e-6)
+    uv, z = b.project(point)
+    peak = np.unravel_index(np.argmax(reused["alpha"]), reused["alpha"].shape)
+    assert abs(peak[1] + 0.5 - uv[0, 0]) <= 1.0 and abs(peak[0] + 0.5 - uv[0, 1]) <= 1.0
+    assert reused["depth"][peak] == pytest.approx(z[0], abs=1e-3)
