@@ -229,7 +229,7 @@ def _refine(
                     state, report = remesh(state, cfg.remesh, call_index=call_index)
                     call_index += 1
                     reg = Regularizer(state.V, state.faces)
-                stats["remesh"].append({"step": done, **_report_dict(report)})
+                stats["remesh"].append({"step": done, **report.counts()})
                 stats["vertices"].append([done, state.V])
                 if use_density and cfg.density_every > 0 and call_index % cfg.density_every == 0:
                     with timer("density"):
@@ -291,8 +291,3 @@ def _image_losses(out, image, mask, rgb_mask, pgt, cfg: RefineConfig, diag, term
         grads["depth"] = (w * lc.w_geo / diag) * gd
         grads["normal"] = (w * lc.w_geo) * gn
     return grads
-
-
-def _report_dict(report) -> dict:
-    keys = ("collapsed", "split", "flipped", "V_before", "V_after", "F_before", "F_after")
-    return {k: int(getattr(report, k)) for k in keys if hasattr(report, k)}

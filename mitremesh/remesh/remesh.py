@@ -68,23 +68,6 @@ class RemeshReport:
             values = carry_column(values, parents, rule)
         return values
 
-    # the short names of DESIGN §5 (V/F before/after)
-    @property
-    def V_before(self) -> int:  # noqa: N802
-        return self.vertices_before
-
-    @property
-    def V_after(self) -> int:  # noqa: N802
-        return self.vertices_after
-
-    @property
-    def F_before(self) -> int:  # noqa: N802
-        return self.faces_before
-
-    @property
-    def F_after(self) -> int:  # noqa: N802
-        return self.faces_after
-
     def counts(self) -> dict[str, int]:
         """The integer fields as a dict (for logs and metrics)."""
         names = ("collapsed", "split", "flipped", "vertices_before", "faces_before")
