@@ -125,7 +125,7 @@ def primal_cast_time(r: MeshRenderer, view: int, spp: int, seed: int) -> float:
     """``scene.ray_intersect`` of exactly the interior rays of ``view``."""
     import drjit as dr
 
-    integ, sensor, scene = r.integrator, r._sensors[view], r.scene.scene
+    integ, sensor, scene = r.integrator, r.sensor(view), r.scene.scene
     with dr.suspend_grad():
         sampler = integ._sampler(sensor, seed, spp)
         ray, _, _ = integ.sample_rays(scene, sensor, sampler)
@@ -172,7 +172,7 @@ def direct_projective_grads(r, dp, view: int, w_rgb: np.ndarray, seed: int, spp:
     mi = r.mi
     scene, integ, params = dp
     t0 = time.perf_counter()
-    img = mi.render(scene, params, sensor=r._sensors[view], integrator=integ, seed=seed, spp=spp)
+    img = mi.render(scene, params, sensor=r.sensor(view), integrator=integ, seed=seed, spp=spp)
     dr.backward(dr.sum(img * mi.TensorXf(w_rgb)))
     gv = dr.grad(params["mesh.vertex_positions"]).numpy().reshape(-1, 3).astype(np.float64)
     gc = dr.grad(params["mesh.vertex_color"]).numpy().reshape(-1, 3).astype(np.float64)
@@ -219,7 +219,12 @@ def key_point(quick: bool) -> dict:
     time_ours(r, g, 99)
     kernels, _ = count_new_kernels(dr.kernel_history())
     dr.set_flag(dr.JitFlag.KernelHistory, False)
-    agreement = gradient_agreement(r, dp, v, g["rgb"], seeds=4 if quick else 8, spp=4)
+    yy, xx = np.mgrid[0:res, 0:res]
+    ramp = (xx + 0.5 * yy) / res
+    w_smooth = np.stack([ramp, 1 - ramp, ramp**2], -1).astype(np.float32)
+    r_agree = MeshRenderer(cams, RenderConfig(spp=4, spp_silhouette=16))
+    r_agree.set_mesh(v, f, c)
+    agreement = gradient_agreement(r_agree, dp, v, w_smooth, seeds=4 if quick else 8, spp=4)
     return {
         "point": {"faces": int(len(f)), "resolution": res, "spp": spp},
         "primal_cast_s": float(np.median(cast)),
@@ -234,7 +239,9 @@ def key_point(quick: bool) -> dict:
 
 
 def gradient_agreement(r: MeshRenderer, dp, v, w_rgb, seeds: int, spp: int) -> dict:
-    """Mean gradients of sum(w * rgb) over seeds, ours vs direct_projective (view 0)."""
+    """Mean gradients of sum(w * rgb) (smooth weights) over seeds, ours (spp_silhouette
+    16 per pixel of silhouette length) vs direct_projective (sppp = spp per image pixel),
+    view 0, both at ``spp`` interior samples."""
     ours_v, ours_c, dp_v, dp_c = 0.0, 0.0, 0.0, 0.0
     dirs = {
         "tx": np.tile([1.0, 0, 0], (len(v), 1)),

@@ -9,10 +9,8 @@ module does not import mitsuba. Every pass works on the same eight channels
 
 from __future__ import annotations
 
-import math
-
 from .. import backend
-from .scene import NO_FACE
+from . import silhouette
 
 #: Channel layout of every internal pass (each channel is a flat (H*W,) array).
 CHANNELS = ("r", "g", "b", "alpha", "depth", "nx", "ny", "nz")
@@ -22,7 +20,6 @@ AOV_CHANNELS = {"depth": [4], "normal": [5, 6, 7]}
 
 # Seed offset of the silhouette pass so that it decorrelates from the interior pass.
 _SILHOUETTE_SEED = 0x6A09E667
-# Interior rays need the barycentrics (attribute lookup) and the shading frame (normal).
 _CLASSES: dict[str, type] = {}
 
 
@@ -60,6 +57,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
         )
 
     PSIntegrator = mi.ad.integrators.common.PSIntegrator  # noqa: N806
+    # Rays need the barycentrics (attribute lookup) and the shading frame (normal).
     flags = mi.RayFlags.Minimal | mi.RayFlags.UV | mi.RayFlags.ShadingFrame
 
     class VColorProjectiveIntegrator(PSIntegrator):
@@ -227,97 +225,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 values = self.shade(si, mi.Bool(True), sensor)
             return values, pixel, hits
 
-        def _silhouette_distributions(self, scene, sensor):
-            """Per-view silhouette edges of the differentiated shapes, or None.
-
-            Returns:
-                (parts, shape distribution, total angular length of the edges in rad).
-            """
-            shapes = scene.silhouette_shapes()
-            if len(shapes) == 0:
-                return None
-            viewpoint = mi.ScalarPoint3f(dr.slice(sensor.world_transform() @ mi.Point3f(0.0)))
-            parts, shape_weights, angle = [], [], 0.0
-            for shape in shapes:
-                indices, weights = shape.precompute_silhouette(viewpoint)
-                total = dr.sum(weights)[0] if dr.width(weights) > 0 else 0.0  # sync
-                if total > 0:
-                    parts.append((shape, indices, mi.DiscreteDistribution(weights)))
-                    shape_weights.append(shape.silhouette_sampling_weight())
-                    angle += float(total)
-            if not parts:
-                return None
-            return parts, mi.DiscreteDistribution(mi.Float(shape_weights)), angle
-
-        def _edge_distribution(self, sensor, edges):
-            """Silhouette edges of a mesh from its edge table (see scene.silhouette_edge_table).
-
-            The viewpoint is opaque, so a new camera compiles no kernel.
-
-            Returns:
-                None or (edge ids (UInt32), DiscreteDistribution over them, angle in rad).
-            """
-            _, pos, rows = edges
-            vp = dr.slice(sensor.world_transform() @ mi.Point3f(0.0))
-            vp = mi.Point3f(*[dr.opaque(mi.Float, float(vp[i])) for i in range(3)])
-            with dr.suspend_grad():
-                pos = dr.detach(pos)
-                p0 = dr.gather(mi.Point3f, pos, rows[0])
-                p1 = dr.gather(mi.Point3f, pos, rows[1])
-                q0 = dr.gather(mi.Point3f, pos, rows[2])
-                boundary = rows[3] == NO_FACE
-                q1 = dr.gather(mi.Point3f, pos, dr.select(boundary, rows[2], rows[3]))
-                to_p0 = p0 - vp
-                s0 = dr.dot(dr.cross(p1 - p0, q0 - p0), to_p0)
-                s1 = dr.dot(dr.cross(p0 - p1, q1 - p1), to_p0)
-                weight = dr.unit_angle(dr.normalize(to_p0), dr.normalize(p1 - vp))
-                weight = dr.select(boundary | (s0 * s1 <= 0), weight, 0.0)
-                ids = dr.compress(weight > 0)  # sync
-                if dr.width(ids) == 0:
-                    return None
-                distr = mi.DiscreteDistribution(dr.gather(mi.Float, weight, ids))
-                return ids, distr, float(distr.sum()[0])
-
-        def _edge_sample(self, edges, ids, distr, origin, sample):
-            """SilhouetteSample3f on the edges ``ids`` (same fields as Mitsuba's mesh
-            ``sample_precomputed_silhouette``)."""
-            shape, pos, rows = edges
-            pos = dr.detach(pos)
-            k, pmf = distr.sample_pmf(sample.x)
-            e = dr.gather(mi.UInt32, ids, k)
-            p0 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[0], e))
-            p1 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[1], e))
-            q0 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[2], e))
-            dedge = dr.gather(mi.UInt32, rows[4], e)
-            t = sample.y
-            ss = dr.zeros(mi.SilhouetteSample3f, dr.width(t))
-            ss.p = dr.lerp(p0, p1, t)
-            ss.d = dr.normalize(ss.p - origin)
-            ss.silhouette_d = dr.normalize(p1 - p0)
-            ss.pdf = pmf * dr.rsqrt(dr.squared_norm(p1 - p0))
-            n = dr.normalize(dr.cross(ss.d, ss.silhouette_d))
-            ss.n = dr.select(dr.dot(n, q0 - ss.p) > 0, -n, n)
-            face, corner = dedge // 3, dedge % 3
-            ss.prim_index = face
-            uv = dr.select(corner == 0, mi.Point2f(t, 0.0), mi.Point2f(1.0 - t, t))
-            ss.uv = dr.select(corner == 2, mi.Point2f(0.0, 1.0 - t), uv)
-            ss.shape = mi.ShapePtr(shape)
-            ss.discontinuity_type = mi.UInt32(int(mi.DiscontinuityFlags.PerimeterType))
-            return ss
-
         def sample_silhouette(
             self, scene, sensor, seed, spp=None, density=None, px_per_rad=None, edges=None
         ):
-            """Projective samples on the primary silhouette.
+            """Projective samples on the primary silhouette with their channel jumps.
 
-            The sample count is ``spp`` per image pixel (Mitsuba's convention), or, when
-            ``density`` is given, ``density`` per pixel of silhouette length (the edges'
-            angular length times ``px_per_rad``), rounded up to a power of two (>= 256)
-            so that only a few kernel sizes occur. With ``edges = (mesh shape, its
-            vertex position buffer, the 5 UInt32 rows of scene.silhouette_edge_table)``
-            the silhouette of that mesh is found from the table (faster, no per-camera
-            kernels); otherwise Mitsuba's shape silhouette API is used for every
-            differentiated shape.
+            Args: see ``silhouette.sample_points`` (sample count and edge sources).
 
             Returns:
                 None when nothing is differentiated or no silhouette is in view, else
@@ -326,50 +239,16 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 pixel, ``pixel`` the film pixel, ``motion`` the AD-attached normal
                 velocity of the silhouette point, ``valid`` the usable samples.
             """
-            if edges is None:
-                dists = self._silhouette_distributions(scene, sensor)
-                if dists is None:
-                    return None
-                parts, shape_distr, angle = dists
-            else:
-                if len(scene.silhouette_shapes()) == 0:
-                    return None
-                dists = self._edge_distribution(sensor, edges)
-                if dists is None:
-                    return None
-                ids, edge_distr, angle = dists
+            points = silhouette.sample_points(
+                scene, sensor, seed ^ _SILHOUETTE_SEED, spp, density, px_per_rad, edges
+            )
+            if points is None:
+                return None
+            ss, count = points
             film_size = sensor.film().crop_size()
             npix = int(film_size[0]) * int(film_size[1])
-            if density is None:
-                count = npix * int(spp)
-            else:
-                want = max(256.0, float(density) * angle * float(px_per_rad))
-                count = min(1 << math.ceil(math.log2(want)), npix * 64)
-            sampler = sensor.sampler().clone()
-            sampler.set_sample_count(1)
-            sampler.set_samples_per_wavefront(1)
-            sampler.seed(seed ^ _SILHOUETTE_SEED, count)
             with dr.suspend_grad():
                 origin = sensor.world_transform() @ mi.Point3f(0.0)
-                sample = sampler.next_2d()
-                if edges is not None:
-                    ss = self._edge_sample(edges, ids, edge_distr, origin, sample)
-                else:
-                    shape_idx, sx, shape_pmf = shape_distr.sample_reuse_pmf(sample.x)
-
-                    def sample_part(k, sx, sy, shape_pmf, active):
-                        shape, indices, distr = parts[k]
-                        idx, pmf = distr.sample_pmf(sx, active)
-                        edge = dr.gather(mi.UInt32, indices, idx, active)
-                        ss = shape.sample_precomputed_silhouette(origin, edge, sy, active)
-                        ss.pdf *= pmf * shape_pmf
-                        return ss
-
-                    if len(parts) == 1:
-                        ss = sample_part(0, sx, sample.y, shape_pmf, mi.Bool(True))
-                    else:
-                        funcs = [(lambda *a, _k=k: sample_part(_k, *a)) for k in range(len(parts))]
-                        ss = dr.switch(shape_idx, funcs, sx, sample.y, shape_pmf, mi.Bool(True))
                 valid = ss.is_valid() & (ss.pdf > 0)
                 jac = self.proj_detail.sensor_jacobian(sensor, ss)
 

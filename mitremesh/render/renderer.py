@@ -76,6 +76,10 @@ class MeshRenderer:
     def scene(self) -> MeshScene:
         return self._scene
 
+    def sensor(self, view: int):
+        """The ``mi.Sensor`` of ``view`` (box filter, sample_border, cfg.spp)."""
+        return self._sensors[self._view_index(view)]
+
     @property
     def n_vertices(self) -> int:
         return self._scene.n_vertices
@@ -100,9 +104,13 @@ class MeshRenderer:
         """Replace only the colours (no BVH rebuild)."""
         self._scene.update_colors(colors)
 
-    def _view(self, view: int) -> int:
+    def _view_index(self, view: int) -> int:
         if not 0 <= int(view) < len(self.cameras):
             raise ValueError(f"view {view} out of range [0, {len(self.cameras)})")
+        return int(view)
+
+    def _view(self, view: int) -> int:
+        self._view_index(view)
         if self._scene.scene is None:
             raise RuntimeError("MeshRenderer: call set_mesh() before rendering")
         return int(view)
