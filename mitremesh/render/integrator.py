@@ -302,6 +302,10 @@ def _define_class() -> type:  # noqa: C901 - one class body
             self._check_differentiable(sensor)
             with dr.suspend_grad():
                 values, _, hits = self.trace_interior(scene, sensor, seed, spp, attached=False)
+                if spp > 1:
+                    # One kernel traces and shades all channels; the per-channel block
+                    # sums then read evaluated samples (otherwise each sum re-traces).
+                    dr.eval(values, hits)
                 return [dr.block_sum(v, spp) * (1.0 / spp) for v in values], hits
 
         def backward_channels(
