@@ -194,6 +194,7 @@ class MeshScene:
         self.edges = None  # 5 UInt32 rows of silhouette_edge_table, see update()
         self.edge_capacity = 0
         self._edge_key: tuple | None = None
+        self._faces: np.ndarray | None = None  # (F, 3) faces of the last update
         self._k_pos = keys.shape_key(SHAPE_ID, keys.VERTEX_POSITIONS)
         self._k_faces = keys.shape_key(SHAPE_ID, keys.FACES)
         self._k_color = keys.attribute_key(SHAPE_ID, keys.VERTEX_COLOR)
@@ -234,9 +235,16 @@ class MeshScene:
         if (vcap, fcap) != (self.vertex_capacity, self.face_capacity):
             log.debug("mesh capacity -> %d vertices, %d faces", vcap, fcap)
         pos, fac, col = pad_mesh(positions, faces, colors, vcap, fcap)
+        same_topology = (
+            (vcap, fcap) == (self.vertex_capacity, self.face_capacity)
+            and self._faces is not None
+            and np.array_equal(self._faces, faces)
+        )
         p = self.params
         p[self._k_pos] = to_drjit(mi.Float, pos, np.float32)
-        p[self._k_faces] = to_drjit(mi.UInt32, fac, np.uint32)
+        if not same_topology:  # unchanged faces: Mitsuba skips its edge rebuild
+            p[self._k_faces] = to_drjit(mi.UInt32, fac, np.uint32)
+            self._faces = faces.copy()
         p[self._k_color] = to_drjit(mi.Float, col, np.float32)
         if requires_grad:
             dr.enable_grad(p[self._k_pos])
