@@ -225,6 +225,10 @@ def key_point(quick: bool) -> dict:
     r_agree = MeshRenderer(cams, RenderConfig(spp=4, spp_silhouette=16))
     r_agree.set_mesh(v, f, c)
     agreement = gradient_agreement(r_agree, dp, v, w_smooth, seeds=4 if quick else 8, spp=4)
+    if not quick:  # finite-difference reference of the scale direction
+        agreement["directional"]["scale"]["finite_difference"] = finite_difference_scale(
+            r_agree, v, f, c, w_smooth
+        )
     return {
         "point": {"faces": int(len(f)), "resolution": res, "spp": spp},
         "primal_cast_s": float(np.median(cast)),
@@ -274,6 +278,16 @@ def gradient_agreement(r: MeshRenderer, dp, v, w_rgb, seeds: int, spp: int) -> d
     out["cosine_dC"] = cos(ours_c, dp_c)
     out["cosine_dV"] = cos(ours_v, dp_v)
     return out
+
+
+def finite_difference_scale(r: MeshRenderer, v, f, c, w_rgb, h=2e-3, spp=256) -> float:
+    """Central difference of sum(w * rgb) (view 0) along v -> (1 + t) v, same seed."""
+    vals = []
+    for sgn in (1.0, -1.0):
+        r.set_mesh(v * (1 + sgn * h), f, c, requires_grad=False)
+        vals.append(float((r.render(0, channels=("rgb",), spp=spp, seed=7)["rgb"] * w_rgb).sum()))
+    r.set_mesh(v, f, c)
+    return (vals[0] - vals[1]) / (2 * h)
 
 
 def steady_state(n_faces: int, res: int, iters: int = 100, changes: int = 20) -> dict:
