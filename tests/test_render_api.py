@@ -292,3 +292,19 @@ def test_bad_inputs_raise_value_errors():
         MeshRenderer([], RenderConfig())
     with pytest.raises(ValueError, match="normal_space"):
         MeshRenderer([camera(RES)], RenderConfig(normal_space="screen"))
+
+
+def test_set_colors_updates_colours_without_geometry_change():
+    v, f, c = sphere(2)
+    r = MeshRenderer([camera(RES)], RenderConfig(spp=4))
+    r.set_mesh(v, f, c)
+    a = r.render(0, seed=1)
+    r.set_colors(1.0 - c)
+    b = r.render(0, seed=1)
+    full = a["alpha"] == 1
+    np.testing.assert_allclose(b["rgb"][full], 1.0 - a["rgb"][full], atol=1e-5)
+    np.testing.assert_array_equal(a["alpha"], b["alpha"])
+    r.backward(0, {"rgb": np.ones((RES, RES, 3), np.float32)}, seed=1)
+    assert r.gradients()[1].sum() > 0
+    with pytest.raises(ValueError, match="colors"):
+        r.set_colors(c[:-1])
