@@ -363,6 +363,11 @@ class RelightConfig:
         min_roughness: lower clamp of roughness while fitting.
         average_from: the fit returns the mean of the iterates from this fraction of the
             run on (Polyak averaging against Monte-Carlo gradient noise; 1.0 = last iterate).
+        albedo_solver: "jacobi" (default): base colour takes preconditioned Gauss-Newton
+            steps (diagonal scale from one backward pass per photo; the image is nearly
+            linear in albedo), roughness/metallic use Adam; "adam": Adam for all.
+        jacobi_step: step fraction of the Jacobi albedo update (<= 1).
+        roughness_lr_scale: Adam learning rate of roughness/metallic relative to ``lr``.
         knn: neighbours of the k-NN transfer.
         normal_cos: minimum normal agreement (cosine) of the k-NN transfer.
         envmap_convention: "r3dg" (z-up lat-long lookup of R3DG) or "mitsuba" (y-up).
@@ -380,10 +385,13 @@ class RelightConfig:
     spp_render: int = 64
     max_depth: int = 4
     loss: str = "l2"
-    smooth_weight: float = 1.0
+    smooth_weight: float = 0.05
     fit_metallic: bool = False
     min_roughness: float = 0.05
     average_from: float = 0.5
+    albedo_solver: str = "jacobi"
+    jacobi_step: float = 1.0
+    roughness_lr_scale: float = 0.3
     knn: int = 8
     normal_cos: float = 0.5
     envmap_convention: str = "r3dg"
