@@ -32,7 +32,7 @@ def test_fit_reduces_albedo_error_and_respects_ranges(scene):
     init.set_attr("base_color", np.clip(gt.attrs["base_color"] + 0.15, 0, 1))
     init.set_attr("roughness", np.clip(gt.attrs["roughness"] + rng.normal(0, 0.1, (gt.V, 1)),
                                        0, 1))  # fmt: skip
-    cfg = RelightConfig(iterations=30, lr=0.06, lr_final=0.01, smooth_weight=0.5, **CFG)
+    cfg = RelightConfig(iterations=30, smooth_weight=0.05, **CFG)
     out, rep = fit_materials(init, views, env, cfg)
     before = _rmse(init.attrs["base_color"], gt.attrs["base_color"])
     after = _rmse(out.attrs["base_color"], gt.attrs["base_color"])

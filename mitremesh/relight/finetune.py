@@ -162,12 +162,61 @@ def fit_materials(
     ]
     lap = uniform_laplacian(mesh.V, mesh.faces)
     lap_t = lap.T.tocsr()
+    reg_diag = np.asarray(lap.multiply(lap).sum(axis=0)).ravel()[:, None]  # diag(LᵀL), (V, 1)
     ranges = _ranges(cfg)
     integrator = scene.integrator("prb")
+    jacobi = cfg.albedo_solver == "jacobi" and cfg.loss == "l2"
+    if cfg.albedo_solver not in ("jacobi", "adam"):
+        raise ValueError(
+            f"RelightConfig.albedo_solver must be 'jacobi' or 'adam', got {cfg.albedo_solver!r}"
+        )
+    adam_names = [n for n in names if not (jacobi and n == "base_color")]
+    bc_key = scene.key("base_color")
     opt = mi.ad.Adam(lr=cfg.lr)
-    for name in names:
+    for name in adam_names:
         opt[scene.key(name)] = scene.params[scene.key(name)]
-    scene.params.update(opt)
+    albedo = init["base_color"].astype(np.float64)  # (V, 3), the Jacobi iterate
+
+    albedo_var = [None]  # the differentiable albedo buffer of the current iteration
+
+    def render(vi: int, seed: int, spp: int):
+        if jacobi and albedo_var[0] is None:
+            albedo_var[0] = mi.Float(albedo.astype(np.float32).ravel())
+            dr.enable_grad(albedo_var[0])
+            scene.params[bc_key] = albedo_var[0]
+        scene.params.update(opt)
+        img = mi.render(
+            scene.scene,
+            scene.params,
+            sensor=scene.sensor(views[vi].camera, spp),
+            integrator=integrator,
+            seed=seed,
+            spp=spp,
+        )
+        return img
+
+    view_hess: list[np.ndarray | None] = [None] * len(views)
+    hess_full = np.zeros((mesh.V, 3))
+    if jacobi:
+        # Diagonal Gauss-Newton scale of the (nearly linear) albedo problem, per view:
+        # 2 sum_x w I(x) dI/da_i / a_i (a row-sum majorizer of the diagonal), from one
+        # backward pass with the image itself as the adjoint.
+        for vi, (_, w, count) in enumerate(targets):
+            if count == 0:
+                continue
+            albedo_var[0] = None
+            img = render(vi, 7_000_003 + vi, cfg.spp_train)
+            dr.backward(dr.sum(img * dr.detach(img) * w, axis=None))
+            q = np.asarray(dr.grad(albedo_var[0]), dtype=np.float64).reshape(mesh.V, 3)
+            h = 2.0 * np.maximum(q, 0.0) / np.maximum(albedo, 0.02) / (3.0 * count)
+            view_hess[vi] = h.astype(np.float32)
+            hess_full += h / len(views)
+        albedo_var[0] = None
+        for name in adam_names:  # the passes above must not leak into the first step
+            dr.clear_grad(opt[scene.key(name)])
+        hess_full += (2.0 * cfg.smooth_weight / mesh.V) * reg_diag
+        hess_full += 1e-6 * float(hess_full.mean()) + 1e-12
+
     rng = np.random.default_rng(cfg.seed)
     decay = (cfg.lr_final / cfg.lr) ** (1.0 / max(n_iter - 1, 1)) if cfg.lr > 0 else 1.0
     per_iter = min(cfg.views_per_iter, len(views))
@@ -176,26 +225,34 @@ def fit_materials(
     n_avg = 0
     t0 = time.perf_counter()
     for it in range(n_iter):
-        opt.set_learning_rate(cfg.lr * decay**it)
+        lr = cfg.lr * decay**it
+        opt.set_learning_rate(lr)
+        for name in adam_names:
+            if name != "base_color":
+                opt.set_learning_rate({scene.key(name): lr * cfg.roughness_lr_scale})
         loss_sum = 0.0
-        for n, vi in enumerate(rng.choice(len(views), size=per_iter, replace=False)):
+        batch = rng.choice(len(views), size=per_iter, replace=False)
+        for n, vi in enumerate(batch):
             ref, w, count = targets[vi]
             if count == 0:
                 continue
-            img = mi.render(
-                scene.scene,
-                scene.params,
-                sensor=scene.sensor(views[vi].camera, cfg.spp_train),
-                integrator=integrator,
-                seed=it * 1009 + n,
-                spp=cfg.spp_train,
-            )
+            img = render(vi, it * 1009 + n, cfg.spp_train)
             diff = (dr.minimum(img, 1.0) - ref) * w
             err = dr.abs(diff) if cfg.loss == "l1" else dr.square(diff)
             loss = dr.sum(err, axis=None) / (3.0 * count * per_iter)
             dr.backward(loss)
             loss_sum += float(loss.array[0])  # sync
-        for name in names:
+        if jacobi:
+            # batch Gauss-Newton scale plus the full one as damping: a vertex seen in few
+            # views is not over-stepped, one unseen in this batch barely moves
+            g = np.asarray(dr.grad(albedo_var[0]), dtype=np.float64).reshape(mesh.V, 3)
+            g += (2.0 * cfg.smooth_weight / mesh.V) * (lap_t @ (lap @ albedo))
+            hess = (
+                hess_full + sum(view_hess[v] for v in batch if view_hess[v] is not None) / per_iter
+            )
+            step = cfg.jacobi_step * (lr / cfg.lr if cfg.lr > 0 else 1.0)
+            albedo = np.clip(albedo - step * g / hess, *ranges["base_color"])
+        for name in adam_names:
             key = scene.key(name)
             k = MI_ATTRS[name][1]
             x = np.asarray(opt[key], dtype=np.float64).reshape(mesh.V, k)
@@ -203,10 +260,14 @@ def fit_materials(
             if cfg.smooth_weight > 0:
                 g += (2.0 * cfg.smooth_weight / mesh.V) * (lap_t @ (lap @ x))
             dr.set_grad(opt[key], mi.Float(g.astype(np.float32).ravel()))
-        opt.step()
-        for name in names:
+        if adam_names:
+            opt.step()
+        for name in adam_names:
             key = scene.key(name)
             opt[key] = dr.clip(opt[key], *ranges[name])
+        if jacobi:
+            albedo_var[0] = None
+            scene.params[bc_key] = mi.Float(albedo.astype(np.float32).ravel())
         scene.params.update(opt)
         if it >= avg_start:  # iterate averaging: the mean of the last iterates has less noise
             for name in MI_ATTRS:
