@@ -85,3 +85,21 @@ def test_relight_estimates_from_a_generated_capture(tmp_path, mi):
     assert summary["material_source"] == "estimated from photos"
     assert summary["fit_iterations"] == 3 and summary["views"] >= 1
     assert not (out / "scene").exists()
+
+
+def test_relight_from_bound_gaussians_uses_the_binding(inputs, mi):
+    """Gaussians bound one per vertex (DESIGN §9) carry materials back one-to-one."""
+    from mitremesh.gaussians.binding import bind_gaussians
+    from mitremesh.io.gaussian_ply import save_gaussians
+
+    d, gt = inputs
+    save_gaussians(d / "bound.ply", bind_gaussians(gt))
+    out = d / "out_g"
+    code = main(["relight", "--mesh", str(d / "mesh.ply"), "--gaussians", str(d / "bound.ply"),
+                 "--envmap", "sky", "--out", str(out), "--views", "1", "--res", "16",
+                 "--spp", "2", "--no-export"])  # fmt: skip
+    assert code == 0
+    assert json.loads((out / "relight.json").read_text())["transfer"]["method"] == "binding"
+    m = load_mesh(out / "materials.ply")
+    np.testing.assert_allclose(m.attrs["base_color"], gt.attrs["base_color"], atol=1e-6)
+    np.testing.assert_allclose(m.attrs["roughness"], gt.attrs["roughness"], atol=1e-6)
