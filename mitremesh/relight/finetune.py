@@ -10,8 +10,14 @@ One routine serves two uses (DESIGN §10):
 Each iteration renders a few photos' views with Mitsuba's ``prb`` integrator and a
 ``principled`` BSDF reading the mesh attributes, back-propagates an L2/L1 image loss inside
 the masks to the attribute buffers, adds the gradient of a smoothness term
-``w · mean ‖L x‖²`` (uniform Laplacian L, computed in numpy), takes an ``mi.ad.Adam`` step
-and clamps the values to their valid ranges. The result is the mean of the iterates of the
+``w · mean ‖L x‖²`` (uniform Laplacian L, computed in numpy), takes a step and clamps the
+values to their valid ranges. Roughness (and metallic) take ``mi.ad.Adam`` steps. Base
+colour, by default (``albedo_solver="jacobi"``), takes diagonally preconditioned
+Gauss-Newton steps: the image is nearly linear in albedo, so one extra backward pass per
+photo (with the image itself as adjoint) gives a per-vertex curvature, and the step
+``g / (H_batch + H_all + H_smooth)`` converges in a few full-batch iterations (measured:
+RMSE 0.15 -> 0.014 in 2) where Adam, which normalizes away the per-vertex evidence, needs
+many; ``albedo_solver="adam"`` restores Adam for all. The result is the mean of the iterates of the
 last part of the run (``RelightConfig.average_from``): with few samples per pixel the
 gradients are noisy, and averaging the iterates removes most of that noise for free.
 """

@@ -220,7 +220,7 @@ class MaterialScene:
         self.mesh = mesh
         self.max_depth = int(max_depth)
         self._mi_mesh = build_mi_mesh(mesh)
-        self._sensors: dict[int, object] = {}
+        self._sensors: dict[tuple, object] = {}
         self.set_envmap(envmap)
 
     def set_envmap(self, envmap: Envmap) -> None:
@@ -245,7 +245,8 @@ class MaterialScene:
         return self.mi.load_dict({"type": kind, "max_depth": self.max_depth, "hide_emitters": True})
 
     def sensor(self, cam: Camera, spp: int):
-        key = (id(cam), int(spp))
+        key = (cam.c2w.tobytes(), cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height,
+               cam.near, cam.far, int(spp))  # fmt: skip
         if key not in self._sensors:
             self._sensors[key] = self.mi.load_dict(sensor_dict(cam, spp=spp))
         return self._sensors[key]
