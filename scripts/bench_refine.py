@@ -171,6 +171,21 @@ def section_ablation(args, root) -> tuple[dict, str]:
             f"CD {r['cd_refined']:.4f}, boundary L1 {r['boundary_l1']:.4f}, V {r['vertices']}",
             flush=True,
         )
+    # w/o TELC again with the edge-length floor lowered so that the vertex count matches
+    # the full run (uniform refinement spending the same vertex budget)
+    cfg = config.preset("synthetic")
+    cfg.iterations = args.iterations
+    cfg.remesh.use_density = False
+    cfg.min_edge_pixels *= float(np.sqrt(rows[3]["vertices"] / rows[0]["vertices"]))
+    r = run_one(cap, init, gt, cfg, renderer)
+    r["variant"] = "w/o TELC, matched V"
+    r["boundary_l1"] = boundary_error(cap, r.pop("_renders"))
+    rows.append(r)
+    print(
+        f"[ablation] {r['variant']}: PSNR {r['psnr_refined']:.2f}, CD {r['cd_refined']:.4f}, "
+        f"boundary L1 {r['boundary_l1']:.4f}, V {r['vertices']}",
+        flush=True,
+    )
     cols = [
         "variant",
         "psnr_refined",
@@ -183,8 +198,10 @@ def section_ablation(args, root) -> tuple[dict, str]:
     telc = {
         "boundary_l1_telc": rows[0]["boundary_l1"],
         "boundary_l1_no_telc": rows[3]["boundary_l1"],
+        "boundary_l1_no_telc_matched": rows[4]["boundary_l1"],
         "vertices_telc": rows[0]["vertices"],
         "vertices_no_telc": rows[3]["vertices"],
+        "vertices_no_telc_matched": rows[4]["vertices"],
     }
     return {"rows": rows, "telc": telc}, table(rows, cols, "Ablation (band scene)")
 
