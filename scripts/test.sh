@@ -1,11 +1,17 @@
 #!/usr/bin/env bash
-# Set up (libllvm19, .venv, mitremesh[dev]) and run the whole test suite on the CPU
+# Set up (libllvm19, .venv, mitremesh[dev,largesteps,ray], chromium) and run the whole test suite on the CPU
 # (Mitsuba variant llvm_ad_rgb), slow tests included, then ruff.
 # Extra arguments go to pytest, e.g. scripts/test.sh -m "not slow" -x
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-source "$ROOT/scripts/setup.sh" dev,largesteps
+source "$ROOT/scripts/setup.sh" dev,largesteps,ray
 cd "$ROOT"
+# Headless Chromium for the HTML-report screenshot test (skipped with a message without it).
+if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+  echo "[test] installing Debian's chromium for the report screenshot test (apt-get)"
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
+    || echo "[test] chromium could not be installed; the screenshot test will be skipped"
+fi
 echo "[test] ruff check"
 ruff check mitremesh tests scripts
 echo "[test] pytest"

@@ -35,7 +35,7 @@ def render_pseudo_gt(
 ) -> dict[int, dict[str, np.ndarray]]:
     """Depth, normal and alpha maps of ``mesh`` for every view in ``view_ids``."""
     colors = mesh.attrs.get("color", np.full((mesh.V, 3), 0.5))
-    renderer.set_mesh(mesh.positions, mesh.faces, colors)
+    renderer.set_mesh(mesh.positions, mesh.faces, colors, requires_grad=False)
     out = {}
     for i in view_ids:
         r = renderer.render(int(i), channels=("depth", "normal", "alpha"), spp=spp, seed=10_000 + i)
