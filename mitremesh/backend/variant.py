@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import sys
@@ -13,6 +14,10 @@ log = logging.getLogger(__name__)
 
 DEFAULT_VARIANT = "llvm_ad_rgb"
 ALIASES = {"llvm": "llvm_ad_rgb", "cuda": "cuda_ad_rgb", "cpu": "llvm_ad_rgb", "gpu": "cuda_ad_rgb"}
+
+#: Modules that declare plugins with @plugin; ensure() imports them (by name, so this
+#: layer does not depend on the layers above it) before registering.
+PLUGIN_MODULES = ("mitremesh.render.integrator", "mitremesh.render.gaussians")
 
 # kind -> name -> factory(props) ; filled by the render layer through @plugin.
 _PLUGINS: dict[tuple[str, str], Callable] = {}
@@ -72,6 +77,9 @@ def ensure(variant: str | None = None):
     if mi.variant() != variant:
         mi.set_variant(variant)
         log.debug("mitsuba variant set to %s", variant)
+    for name in PLUGIN_MODULES:
+        if name not in sys.modules:
+            importlib.import_module(name)
     for (kind, name), factory in _PLUGINS.items():
         key = (variant, kind, name)
         if key in _REGISTERED:
