@@ -15,7 +15,7 @@ Usage:
     python scripts/check_binding.py --sphere                      # coloured icosphere
     python scripts/check_binding.py --scene scenes/band           # generated scene (gt.ply)
     python scripts/check_binding.py --mesh m.ply --views 8 --res 256
-    python scripts/check_binding.py --sphere --normal-scale mean 0.1 --scale-factor 1 0.6
+    python scripts/check_binding.py --sphere --normal-scale mean 0.1 --scale-factor 1 0.5
 """
 
 from __future__ import annotations

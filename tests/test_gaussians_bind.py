@@ -75,7 +75,7 @@ def test_bind_gaussians_layout():
     assert g.N == mesh.V
     np.testing.assert_array_equal(g.means, mesh.positions)
     np.testing.assert_allclose(quat_to_matrix(g.quats), fr.rotations, atol=1e-12)
-    np.testing.assert_allclose(g.scales, 0.6 * np.stack([0.1 * fr.s3, fr.s2, fr.s3], 1), rtol=1e-12)
+    np.testing.assert_allclose(g.scales, 0.5 * np.stack([0.1 * fr.s3, fr.s2, fr.s3], 1), rtol=1e-12)
     np.testing.assert_allclose(g.opacities, 0.9)
     assert g.sh.shape == (mesh.V, 16, 3) and not g.sh[:, 1:].any()
     np.testing.assert_allclose(g.colors, mesh.colors, atol=1e-12)

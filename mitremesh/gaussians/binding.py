@@ -19,10 +19,14 @@ that follows the mesh; ``scripts/check_binding.py`` measures both conventions.
 
 **Scale factor (our deviation from DESIGN §9).** With standard deviations equal to the
 edge lengths (``scale_factor=1``) each Gaussian's half-maximum footprint spans about two
-edge rings: renders are blurred (≈20 dB PSNR inside the silhouette on the procedural
-scenes) and silhouettes get a halo. ``scale_factor=0.6`` (default) keeps the alpha coverage
-above 0.998 even on a 162-vertex icosphere and gains about 6–10 dB; below 0.5 coverage
-drops on coarse meshes (0.99 at 0.5, 0.95 at 0.4 on that icosphere).
+edge rings: renders are blurred and silhouettes get a halo. Measured with
+``scripts/check_binding.py`` on the generated scenes (GT meshes, 8 views, 256², PSNR of the
+Gaussian render against the mesh render; band / bumpy / cup): DESIGN's literal setting
+(s1 on the normal, factor 1) 14.2 / 14.7 / 14.5 dB; thin normal, factor 1: 22.5 / 20.2 /
+17.5 dB; factor 0.6: 28.8 / 26.7 / 23.1 dB; factor 0.5 (default): 31.0 / 29.2 / 25.3 dB,
+mean alpha inside the silhouette 0.993 in all cases (the renderer stops rays at
+transmittance 0.01). Smaller factors open holes on coarse meshes: on a 162-vertex
+icosphere the coverage is 0.994 / 0.989 / 0.947 at 0.6 / 0.5 / 0.4.
 
 Appearance: opacity 0.9, SH DC = (colour − 0.5) / C0 with colour the vertex ``color``
 (0.5 grey without one), all higher SH coefficients zero; material columns
@@ -43,7 +47,7 @@ from ..mesh import Mesh
 
 DEFAULT_OPACITY = 0.9
 DEFAULT_NORMAL_SCALE = 0.1
-DEFAULT_SCALE_FACTOR = 0.6
+DEFAULT_SCALE_FACTOR = 0.5
 MATERIAL_ATTRS = ("base_color", "roughness", "metallic")
 
 
