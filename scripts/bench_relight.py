@@ -3,8 +3,11 @@
 
 Scene: ``mitremesh make-scene lit`` (the band object; GT base colour / roughness /
 metallic per vertex; photos path-traced under ``../shared/data/envmaps/envmap3.exr``, or a
-generated sky when the shared folder is absent). Relit under ``envmap6.exr`` and
-``envmap12.exr`` (generated skies turned by 120°/240° when absent; flagged in the JSON).
+generated sky when the shared folder is absent), 24 views with every 4th held out (6 test
+views), default resolution 128 (``--res 256`` = make-scene's default). Materials go onto the
+GT geometry by default (``--mesh init|PATH`` for another mesh). Relit under
+``envmap6.exr`` and ``envmap12.exr`` (generated skies turned by 120°/240° when absent;
+flagged in the JSON).
 
 Rows:
 
