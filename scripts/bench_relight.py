@@ -4,7 +4,8 @@
 Scene: ``mitremesh make-scene lit`` (the band object; GT base colour / roughness /
 metallic per vertex; photos path-traced under ``../shared/data/envmaps/envmap3.exr``, or a
 generated sky when the shared folder is absent), 24 views with every 4th held out (6 test
-views), default resolution 128 (``--res 256`` = make-scene's default). Materials go onto the
+views), resolution 256 (make-scene's default; below ~1 pixel per vertex the photos cannot
+resolve per-vertex materials and fine-tuning stops helping). Materials go onto the
 GT geometry by default (``--mesh init|PATH`` for another mesh). Relit under
 ``envmap6.exr`` and ``envmap12.exr`` (generated skies turned by 120°/240° when absent;
 flagged in the JSON).
@@ -28,7 +29,9 @@ NVS PSNR (ours under the training light vs the held-out photos), time.
 
 Usage::
 
-    python scripts/bench_relight.py [--json out.json] [--res 128] [--quick]
+    python scripts/bench_relight.py [--json out.json] [--res 256] [--quick]
+
+About 11 minutes on 2 busy cores at 256 px (``--quick``: 64 px, about a minute).
 
 Timings on shared machines are noisy; compare rows within one run.
 """
@@ -141,7 +144,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--scene", type=Path, help="existing lit scene folder (else generated)")
-    ap.add_argument("--res", type=int, default=128, help="image size of the generated scene")
+    ap.add_argument("--res", type=int, default=256, help="image size of the generated scene")
     ap.add_argument("--views", type=int, default=24, help="views of the generated scene")
     ap.add_argument("--mesh", default="gt", help="gt | init | PATH: the mesh given materials")
     ap.add_argument("--iterations", type=int, help="fine-tuning iterations (100)")
