@@ -30,7 +30,9 @@ class LargeStepsConfig:
         seconds: wall-clock budget; the loop stops after the step that exceeds it.
         max_steps: hard cap on steps.
         lambda_: LargeSteps smoothing λ.
-        lr: Adam learning rate of the latent positions (scaled by the scene diagonal).
+        lr: Adam learning rate of the latent positions (times the scene diagonal). On the
+            64² band scene (40 s budget) 0.05 diverged, 0.002-0.01 converged (Chamfer
+            0.0069-0.0083); 0.005 gave the best held-out PSNR.
         color_lr: Adam learning rate of the colours.
         spp: samples per pixel of direct_projective's primal and continuous passes.
         spp_silhouette: samples per pixel of its silhouette pass.
@@ -40,7 +42,7 @@ class LargeStepsConfig:
     seconds: float = 60.0
     max_steps: int = 100_000
     lambda_: float = 25.0
-    lr: float = 0.05
+    lr: float = 0.005
     color_lr: float = 0.02
     spp: int = 2
     spp_silhouette: int = 1
