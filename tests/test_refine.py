@@ -82,21 +82,21 @@ def test_refinement_improves_chamfer_and_psnr(loaded):
 
 
 def test_resume_is_bit_for_bit(loaded, tmp_path):
+    """A 10-step run extended to 20 steps equals a 20-step run (no lr decay: its schedule
+    depends on the total number of steps; same-config resume is tested with Ctrl-C below)."""
     from mitremesh.optimize.refine import refine
 
     cap, init, _, renderer = loaded
-    full = refine(
-        cap, init, _small_cfg(20), out_dir=tmp_path / "a", progress=False, renderer=renderer
-    )
-    refine(cap, init, _small_cfg(10), out_dir=tmp_path / "b", progress=False, renderer=renderer)
+
+    def cfg(n):
+        c = _small_cfg(n)
+        c.optim.decay_start = 1.0
+        return c
+
+    full = refine(cap, init, cfg(20), out_dir=tmp_path / "a", progress=False, renderer=renderer)
+    refine(cap, init, cfg(10), out_dir=tmp_path / "b", progress=False, renderer=renderer)
     resumed = refine(
-        cap,
-        init,
-        _small_cfg(20),
-        out_dir=tmp_path / "b",
-        resume=True,
-        progress=False,
-        renderer=renderer,
+        cap, init, cfg(20), out_dir=tmp_path / "b", resume=True, progress=False, renderer=renderer
     )
     assert resumed.mesh.V == full.mesh.V
     np.testing.assert_array_equal(resumed.mesh.positions, full.mesh.positions)
@@ -109,13 +109,12 @@ def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypa
     from mitremesh.optimize.refine import refine
 
     cap, init, _, renderer = loaded
-    full = refine(cap, init, _small_cfg(12), progress=False, renderer=renderer)
     calls = {"n": 0}
     real = renderer.render
 
     def interrupting(*a, **k):
         calls["n"] += 1
-        if calls["n"] == 7:  # in step 7 (pseudo-GT renders are not counted: w_geo renders first)
+        if calls["n"] == 7:  # one render per step (w_geo = 0: no pseudo-GT renders)
             raise KeyboardInterrupt
         return real(*a, **k)
 
