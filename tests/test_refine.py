@@ -197,3 +197,48 @@ def test_cli_refine_writes_outputs_and_keeps_input(band_scene, tmp_path):
         timeout=600,
     )
     assert r.returncode == 2 and "overwrite" in r.stderr
+
+
+def test_cli_refine_from_scene_xml(band_scene, loaded, tmp_path):
+    """`mitremesh refine --scene scene.xml`: sensors + mesh from the XML, photos in images/."""
+    import shutil
+
+    from test_scene_xml import sensor_xml
+
+    out, meta = band_scene
+    cap = loaded[0]
+    (tmp_path / "images").mkdir()
+    sensors = []
+    for k, view in enumerate(cap.views):
+        sid = f"cam{k:02d}"
+        sensors.append(sensor_xml(view.camera, sid))
+        shutil.copy(out / "images" / f"{view.name}.png", tmp_path / "images" / f"{sid}.png")
+    shutil.copy(out / meta["init_mesh"], tmp_path / "init.ply")
+    shape = '<shape type="ply" id="obj"><string name="filename" value="init.ply"/></shape>'
+    (tmp_path / "scene.xml").write_text(
+        f'<scene version="3.0.0">{"".join(sensors)}\n  {shape}\n</scene>'
+    )
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mitremesh",
+            "refine",
+            "--scene",
+            str(tmp_path / "scene.xml"),
+            "--out",
+            str(tmp_path / "run"),
+            "--preset",
+            "fast",
+            "--iterations",
+            "4",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    stats = json.loads((tmp_path / "run" / "stats.json").read_text())
+    assert stats["summary"]["vertices_init"] > 1000
+    assert (tmp_path / "run" / "refined.ply").is_file()
