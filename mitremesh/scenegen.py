@@ -44,6 +44,7 @@ from .io.images import write_image
 from .io.meshes import save_mesh
 from .mesh import Mesh
 from .procedural import build_object
+from .procedural.sky import sky_envmap
 from .render.sensors import load_sensor, sensor_dict
 
 log = logging.getLogger(__name__)
@@ -132,22 +133,6 @@ def reference_render(
     return images, (hits / (n * n)).astype(np.float32)
 
 
-def sky_envmap(width: int = 512) -> np.ndarray:
-    """(width/2, width, 3) float32 lat-long sky (y up): blue zenith, white horizon, sun."""
-    hgt = width // 2
-    theta = (np.arange(hgt) + 0.5) / hgt * np.pi  # from +y down
-    phi = (np.arange(width) + 0.5) / width * 2 * np.pi
-    th, ph = np.meshgrid(theta, phi, indexing="ij")
-    d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), -np.sin(th) * np.cos(ph)], axis=-1)
-    up = d[..., 1:2]
-    sky = np.array([0.35, 0.55, 0.95]) * up + np.array([1.0, 1.0, 1.0]) * (1 - up)
-    ground = np.array([0.25, 0.22, 0.18]) * np.ones_like(up)
-    env = np.where(up > 0, sky, ground)
-    sun_dir = np.array([0.5, 0.6, 0.62]) / np.linalg.norm([0.5, 0.6, 0.62])
-    sun = np.exp(-(1.0 - d @ sun_dir) / 2e-3)[..., None] * np.array([40.0, 36.0, 30.0])
-    return (env + sun).astype(np.float32)
-
-
 def _render_lit(scene, cam: Camera, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Path-traced (H, W, 3) radiance (black where the envmap is seen) and (H, W) coverage."""
     mi = backend.ensure()
@@ -185,7 +170,7 @@ def load_envmap(path: str | os.PathLike | None) -> tuple[np.ndarray, str]:
     if path:
         raise FileNotFoundError(2, "environment map not found", str(src))
     log.info("%s not found: lighting the scene with a generated sky", src)
-    return sky_envmap(), "generated sky (scenegen.sky_envmap)"
+    return sky_envmap(), "generated sky (procedural.sky.sky_envmap)"
 
 
 def _lit_scene(gt: Mesh, envmap_file: Path, cfg: SceneConfig):
