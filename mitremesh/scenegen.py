@@ -170,7 +170,7 @@ def load_envmap(path: str | os.PathLike | None) -> tuple[np.ndarray, str]:
     if path:
         raise FileNotFoundError(2, "environment map not found", str(src))
     log.info("%s not found: lighting the scene with a generated sky", src)
-    return sky_envmap(), "generated sky (procedural.sky.sky_envmap)"
+    return sky_envmap(512), "generated sky (procedural.sky.sky_envmap)"
 
 
 def _lit_scene(gt: Mesh, envmap_file: Path, cfg: SceneConfig):
