@@ -155,7 +155,7 @@ def _jsonable(x):
 def demo_config(iterations: int | None = None) -> RefineConfig:
     """The settings of ``mitremesh demo`` (a few minutes on 2 CPU cores)."""
     cfg = config_mod.preset("synthetic")
-    cfg.iterations = iterations or 200
+    cfg.iterations = iterations or 300
     cfg.checkpoint_every = 50
     return cfg
 
