@@ -37,6 +37,16 @@ def loaded(band_scene, mi):
     return cap, init, gt, renderer
 
 
+def _cli(*args):
+    """Run ``python -m mitremesh ARGS`` and return the completed process."""
+    return subprocess.run(
+        [sys.executable, "-m", "mitremesh", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
 def _small_cfg(iterations: int) -> RefineConfig:
     cfg = config.preset("fast")
     cfg.iterations = iterations
@@ -138,29 +148,21 @@ def test_cli_refine_writes_outputs_and_keeps_input(band_scene, tmp_path):
     init = out / meta["init_mesh"]
     digest = hashlib.sha256(init.read_bytes()).hexdigest()
     run = tmp_path / "run"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mitremesh",
-            "refine",
-            "--capture",
-            str(out),
-            "--mesh",
-            str(init),
-            "--gt",
-            str(out / meta["gt_mesh"]),
-            "--out",
-            str(run),
-            "--preset",
-            "fast",
-            "--iterations",
-            "6",
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    r = _cli(
+        "refine",
+        "--capture",
+        str(out),
+        "--mesh",
+        str(init),
+        "--gt",
+        out / meta["gt_mesh"],
+        "--out",
+        str(run),
+        "--preset",
+        "fast",
+        "--iterations",
+        "6",
+        "--quiet",
     )
     assert r.returncode == 0, r.stderr
     for name in (
@@ -176,25 +178,17 @@ def test_cli_refine_writes_outputs_and_keeps_input(band_scene, tmp_path):
     assert {"cd_init", "cd_refined", "psnr_init", "psnr_refined"} <= set(stats["summary"])
     assert hashlib.sha256(init.read_bytes()).hexdigest() == digest
     # refusing to write over the input
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mitremesh",
-            "refine",
-            "--capture",
-            str(out),
-            "--mesh",
-            str(run / "refined.ply"),
-            "--out",
-            str(run),
-            "--iterations",
-            "1",
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    r = _cli(
+        "refine",
+        "--capture",
+        str(out),
+        "--mesh",
+        str(run / "refined.ply"),
+        "--out",
+        str(run),
+        "--iterations",
+        "1",
+        "--quiet",
     )
     assert r.returncode == 2 and "overwrite" in r.stderr
 
@@ -218,25 +212,17 @@ def test_cli_refine_from_scene_xml(band_scene, loaded, tmp_path):
     (tmp_path / "scene.xml").write_text(
         f'<scene version="3.0.0">{"".join(sensors)}\n  {shape}\n</scene>'
     )
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mitremesh",
-            "refine",
-            "--scene",
-            str(tmp_path / "scene.xml"),
-            "--out",
-            str(tmp_path / "run"),
-            "--preset",
-            "fast",
-            "--iterations",
-            "4",
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    r = _cli(
+        "refine",
+        "--scene",
+        str(tmp_path / "scene.xml"),
+        "--out",
+        str(tmp_path / "run"),
+        "--preset",
+        "fast",
+        "--iterations",
+        "4",
+        "--quiet",
     )
     assert r.returncode == 0, r.stderr
     stats = json.loads((tmp_path / "run" / "stats.json").read_text())
