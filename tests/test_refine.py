@@ -228,3 +228,15 @@ def test_cli_refine_from_scene_xml(band_scene, loaded, tmp_path):
     stats = json.loads((tmp_path / "run" / "stats.json").read_text())
     assert stats["summary"]["vertices_init"] > 1000
     assert (tmp_path / "run" / "refined.ply").is_file()
+
+
+def test_colours_of_an_uncoloured_mesh_come_from_the_photos(loaded):
+    from mitremesh.optimize.refine import prepare_initial
+
+    cap, _, gt, renderer = loaded
+    bare = gt.with_attrs([])
+    est = prepare_initial(cap, bare, renderer, cap.train_ids, 1).attrs["color"]
+    err = np.abs(est - gt.attrs["color"]).mean()
+    const = np.abs(gt.attrs["color"].mean(0) - gt.attrs["color"]).mean()
+    # 64² photos of a 20k-vertex mesh: pixel footprints span several vertices
+    assert err < 0.1 and err < 0.5 * const, (err, const)
