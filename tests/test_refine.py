@@ -124,8 +124,8 @@ def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypa
 
     def interrupting(*a, **k):
         calls["n"] += 1
-        if calls["n"] == 7:  # one render per step (w_geo = 0: no pseudo-GT renders)
-            raise KeyboardInterrupt
+        if calls["n"] == 6 * cfg.views_per_step + 1:  # first render of step 7 (w_geo = 0:
+            raise KeyboardInterrupt  # no pseudo-GT renders before the loop)
         return real(*a, **k)
 
     cfg = _small_cfg(12)
