@@ -20,7 +20,9 @@ def test_import_sets_no_variant():
 
 
 def test_cli_help_lists_commands():
-    r = subprocess.run([sys.executable, "-m", "mitremesh", "--help"], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "mitremesh", "--help"], capture_output=True, text=True
+    )
     assert r.returncode == 0
     for cmd in ("refine", "demo", "make-scene", "inspect", "init", "bind", "deform"):
         assert cmd in r.stdout, cmd
