@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up (libllvm19, .venv, mitremesh[dev,largesteps,ray], chromium) and run the whole test suite on the CPU
-# (Mitsuba variant llvm_ad_rgb), slow tests included, then ruff.
+# (Mitsuba variant llvm_ad_rgb), slow tests included, after ruff lint and format checks.
 # Extra arguments go to pytest, e.g. scripts/test.sh -m "not slow" -x
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -12,7 +12,8 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" -eq 0 ] && command -v a
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
     || echo "[test] chromium could not be installed; the screenshot test will be skipped"
 fi
-echo "[test] ruff check"
+echo "[test] ruff check + format check"
 ruff check mitremesh tests scripts
+ruff format --check mitremesh tests scripts
 echo "[test] pytest"
 HYPOTHESIS_PROFILE="${HYPOTHESIS_PROFILE:-ci}" python -m pytest -q "$@"
