@@ -107,19 +107,21 @@ def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear lookup at corner-origin pixel coordinates (pixel i has centre i + 0.5).
 
     Args:
-        image: (H, W) map.
+        image: (H, W) map or (H, W, C) image.
         uv: (N, 2) coordinates (x right, y down); outside points clamp to the border.
 
     Returns:
-        (N,) float64 values.
+        (N,) or (N, C) values.
     """
-    H, W = image.shape  # noqa: N806
+    H, W = image.shape[:2]  # noqa: N806
     x = np.clip(uv[:, 0] - 0.5, 0.0, W - 1.0)
     y = np.clip(uv[:, 1] - 0.5, 0.0, H - 1.0)
     x0 = np.minimum(np.floor(x).astype(np.int64), max(W - 2, 0))
     y0 = np.minimum(np.floor(y).astype(np.int64), max(H - 2, 0))
     x1, y1 = np.minimum(x0 + 1, W - 1), np.minimum(y0 + 1, H - 1)
     fx, fy = x - x0, y - y0
+    if image.ndim == 3:
+        fx, fy = fx[:, None], fy[:, None]
     top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
     bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
     return top * (1 - fy) + bottom * fy

@@ -10,18 +10,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..metrics import gaussian_kernel1d
+
 SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
 
 
-def gaussian_kernel(size: int = 11, sigma: float = 1.5) -> np.ndarray:
-    """(size,) normalized 1-D Gaussian."""
-    x = np.arange(size, dtype=np.float64) - (size - 1) / 2
-    k = np.exp(-(x**2) / (2 * sigma**2))
-    return (k / k.sum()).astype(np.float32)
-
-
-_KERNEL = gaussian_kernel()
+_KERNEL = gaussian_kernel1d().astype(np.float32)  # the SSIM window of metrics.ssim
 
 
 def _blur(img: np.ndarray) -> np.ndarray:
