@@ -11,10 +11,8 @@ import json
 import logging
 from pathlib import Path
 
-import numpy as np
-
 from . import config as config_mod
-from .atomic import write_text_atomic
+from .atomic import write_json_atomic
 from .config import RefineConfig
 from .errors import InputError
 from .io.meshes import save_mesh
@@ -128,7 +126,7 @@ def refine_to_folder(
         )
     stats = dict(result.stats)
     stats["summary"] = summary
-    write_text_atomic(out / "stats.json", json.dumps(_jsonable(stats), indent=1))
+    write_json_atomic(out / "stats.json", stats)
     show = test_ids[:3]
     before_after_png(
         out / "before_after.png",
@@ -138,18 +136,6 @@ def refine_to_folder(
     )
     loss_plot_png(out / "loss.png", result.stats)
     return summary
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return x
 
 
 def demo_config(iterations: int | None = None) -> RefineConfig:

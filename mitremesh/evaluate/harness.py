@@ -9,7 +9,6 @@ reference (:mod:`.dtu`), and writes ``metrics.json`` and ``report.html`` into a 
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import os
 import time
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text_atomic
+from ..atomic import write_json_atomic
 from ..config import EvalConfig, RenderConfig, to_dict
 from ..mesh import Mesh
 from ..optimize.refine import prepare_initial
@@ -45,18 +44,6 @@ def held_out_views(capture, every: int = 0) -> list[int]:
     if every > 0:
         return list(range(0, n, every))
     return list(capture.test_ids) or list(range(n))
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return str(x)  # JSON has no inf/nan
-    return x
 
 
 def _colored(capture, mesh: Mesh, renderer: MeshRenderer, train: list[int], spp: int) -> Mesh:
@@ -132,7 +119,7 @@ def evaluate_mesh(
     result["config"] = to_dict(cfg)
     result["seconds"] = time.perf_counter() - t0
     result["names"] = dict(names or {})
-    write_text_atomic(out / METRICS, json.dumps(_jsonable(result), indent=1))
+    write_json_atomic(out / METRICS, result)
     if write_report:
         page = _page(capture, result, renders, stats or {}, cfg)
         report.write_html(out / REPORT, page)
