@@ -235,7 +235,7 @@ def test_colours_of_an_uncoloured_mesh_come_from_the_photos(loaded):
 
     cap, _, gt, renderer = loaded
     bare = gt.with_attrs([])
-    est = prepare_initial(cap, bare, renderer, cap.train_ids, 1).attrs["color"]
+    est = prepare_initial(cap, bare, renderer, cap.train_ids).attrs["color"]
     err = np.abs(est - gt.attrs["color"]).mean()
     const = np.abs(gt.attrs["color"].mean(0) - gt.attrs["color"]).mean()
     # 64² photos of a 20k-vertex mesh: pixel footprints span several vertices

@@ -46,11 +46,11 @@ def held_out_views(capture, every: int = 0) -> list[int]:
     return list(capture.test_ids) or list(range(n))
 
 
-def _colored(capture, mesh: Mesh, renderer: MeshRenderer, train: list[int], spp: int) -> Mesh:
+def _colored(capture, mesh: Mesh, renderer: MeshRenderer, train: list[int]) -> Mesh:
     if "color" in mesh.attrs:
         return mesh.with_attrs(["color"])
     log.info("mesh has no colours: estimating them from %d training views", len(train))
-    return prepare_initial(capture, mesh, renderer, train, spp)
+    return prepare_initial(capture, mesh, renderer, train)
 
 
 def evaluate_mesh(
@@ -90,9 +90,9 @@ def evaluate_mesh(
     test = held_out_views(capture, cfg.test_every)
     train = [i for i in range(len(capture.views)) if i not in set(test)] or test
     renderer = MeshRenderer(capture.cameras, RenderConfig(spp=cfg.spp))
-    meshes = {"evaluated": _colored(capture, mesh, renderer, train, cfg.spp)}
+    meshes = {"evaluated": _colored(capture, mesh, renderer, train)}
     if initial is not None:
-        meshes["initial"] = _colored(capture, initial, renderer, train, cfg.spp)
+        meshes["initial"] = _colored(capture, initial, renderer, train)
 
     result: dict = {"test_views": test, "views": len(capture.views), "render": {}}
     result["geometry"] = {}

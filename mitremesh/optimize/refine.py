@@ -64,11 +64,13 @@ class _Timer:
         return _Ctx()
 
 
-def prepare_initial(capture, mesh: Mesh, renderer: MeshRenderer, train_ids, spp: int) -> Mesh:
+def prepare_initial(capture, mesh: Mesh, renderer: MeshRenderer, train_ids) -> Mesh:
     """A copy of ``mesh`` with colours (estimated from the photos when it has none)."""
     mesh = mesh.with_attrs(["color"]).copy()
     if "color" not in mesh.attrs:
-        renderer.set_mesh(mesh.positions, mesh.faces, np.full((mesh.V, 3), 0.5))
+        renderer.set_mesh(
+            mesh.positions, mesh.faces, np.full((mesh.V, 3), 0.5), requires_grad=False
+        )
         mesh.set_attr("color", estimate_colors(renderer, capture, train_ids, mesh.positions))
     return mesh
 
@@ -112,7 +114,7 @@ def _refine(
     t0 = time.perf_counter()
 
     with timer("setup"):
-        initial = prepare_initial(capture, mesh, renderer, train_ids, rend_cfg.spp)
+        initial = prepare_initial(capture, mesh, renderer, train_ids)
         diag = bbox_diagonal(initial.positions)
         lo_lim, hi_lim = (float(x) * diag for x in cfg.edge_limits)
         if cfg.min_edge_pixels > 0:
