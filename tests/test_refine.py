@@ -104,7 +104,7 @@ def test_resume_is_bit_for_bit(loaded, tmp_path):
         return c
 
     full = refine(cap, init, cfg(20), out_dir=tmp_path / "a", progress=False, renderer=renderer)
-    refine(cap, init, cfg(10), out_dir=tmp_path / "b", progress=False, renderer=renderer)
+    part = refine(cap, init, cfg(10), out_dir=tmp_path / "b", progress=False, renderer=renderer)
     resumed = refine(
         cap, init, cfg(20), out_dir=tmp_path / "b", resume=True, progress=False, renderer=renderer
     )
@@ -112,6 +112,9 @@ def test_resume_is_bit_for_bit(loaded, tmp_path):
     np.testing.assert_array_equal(resumed.mesh.positions, full.mesh.positions)
     np.testing.assert_array_equal(resumed.mesh.attrs["color"], full.mesh.attrs["color"])
     assert [s["total"] for s in resumed.stats["steps"]] == [s["total"] for s in full.stats["steps"]]
+    # the extended run's time covers both segments
+    t_part, t_all = part.stats["seconds"], resumed.stats["seconds"]
+    assert t_all["total"] > t_part["total"] and t_all["render"] > t_part["render"]
 
 
 def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypatch):
@@ -141,6 +144,49 @@ def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypa
         cap, init, cfg, out_dir=tmp_path, resume=True, progress=False, renderer=renderer
     )
     np.testing.assert_array_equal(resumed.mesh.positions, full.mesh.positions)
+
+
+@pytest.mark.parametrize("where", ["backward", "remesh"])
+def test_sigint_mid_step_resumes_exactly(loaded, tmp_path, monkeypatch, where):
+    """A real Ctrl-C (SIGINT) inside the backward pass or inside remeshing: the checkpoint
+    holds a whole step, and the resumed run equals the uninterrupted one bit for bit, with
+    one stats entry per step."""
+    import os
+    import signal
+
+    import mitremesh.optimize.refine as refine_mod
+    from mitremesh.optimize.checkpoint import load_checkpoint
+
+    cap, init, _, renderer = loaded
+    cfg = _small_cfg(12)
+    cfg.remesh_every = 4
+    cfg.loss.w_geo = 0.0
+    full = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    calls = {"n": 0}
+    target = renderer if where == "backward" else refine_mod
+    real = getattr(target, where)
+    nth = 5 * cfg.views_per_step + 2 if where == "backward" else 2  # step 6 / 2nd remesh
+
+    def interrupting(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == nth:
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(*a, **k)
+
+    monkeypatch.setattr(target, where, interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        refine_mod.refine(cap, init, cfg, out_dir=tmp_path, progress=False, renderer=renderer)
+    monkeypatch.setattr(target, where, real)
+    _, step, extra = load_checkpoint(tmp_path / "checkpoint.npz")
+    # mid-backward of step 6: nothing committed yet -> 5; mid-remesh after step 8: held -> 8
+    assert step == (5 if where == "backward" else 8)
+    assert len(extra["stats"]["steps"]) == step
+    resumed = refine_mod.refine(
+        cap, init, cfg, out_dir=tmp_path, resume=True, progress=False, renderer=renderer
+    )
+    np.testing.assert_array_equal(resumed.mesh.positions, full.mesh.positions)
+    np.testing.assert_array_equal(resumed.mesh.attrs["color"], full.mesh.attrs["color"])
+    assert [s["step"] for s in resumed.stats["steps"]] == list(range(1, 13))
 
 
 def test_cli_refine_writes_outputs_and_keeps_input(band_scene, tmp_path):

@@ -22,6 +22,7 @@ from ..mesh import Mesh
 from ..remesh import remesh
 from ..render.renderer import MeshRenderer
 from .checkpoint import load_checkpoint, save_checkpoint
+from .interrupt import DeferInterrupt
 from .losses import masked_l1, rgb_loss
 from .optimizer import AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
@@ -48,8 +49,23 @@ class RefineResult:
 
 
 class _Timer:
+    """Seconds per phase; ``seconds["elapsed"]`` is the wall time of all segments of a run
+    (a resumed run continues the sums it finds in its checkpoint)."""
+
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
+        self._t0 = time.perf_counter()
+        self._base = 0.0
+
+    def total(self) -> float:
+        """Wall time of this segment plus that of the segments before it."""
+        return self._base + time.perf_counter() - self._t0
+
+    def restore(self, seconds: dict[str, float]) -> None:
+        """Continue the sums of an earlier segment (``seconds`` as saved by a checkpoint)."""
+        seconds = dict(seconds)
+        self._base = float(seconds.pop("elapsed", 0.0))
+        self.seconds.update(seconds)
 
     def __call__(self, name: str):
         timer = self
@@ -95,24 +111,66 @@ def refine(capture, mesh: Mesh, cfg: RefineConfig | None = None, **kwargs) -> Re
         return _refine(capture, mesh, cfg, **kwargs)
 
 
+@dataclass
+class _Run:
+    """The state one refinement run carries from step to step.
+
+    ``state`` is the mesh being optimized (positions, faces, colours, optimizer columns);
+    ``done`` counts the steps whose update is in ``state``. A checkpoint is ``state``,
+    ``done``, ``stats``, ``call_index`` and the timer, so a resumed run is exact.
+    """
+
+    cfg: RefineConfig
+    capture: object
+    renderer: MeshRenderer
+    train_ids: list[int]
+    initial: Mesh
+    diag: float
+    lo_lim: float
+    hi_lim: float
+    pseudo: dict
+    dmaps: dict
+    timer: _Timer
+    ckpt_path: Path | None
+    state: Mesh | None = None
+    opt: AdaptiveOptimizer | None = None
+    reg: Regularizer | None = None
+    stats: dict = field(default_factory=dict)
+    done: int = 0
+    call_index: int = 0
+    channels: list[str] = field(default_factory=list)
+    images: dict = field(default_factory=dict)
+    masks: dict = field(default_factory=dict)
+    rgb_masks: dict = field(default_factory=dict)
+
+    @property
+    def use_density(self) -> bool:
+        return bool(self.dmaps)
+
+
 def _refine(
     capture,
     mesh: Mesh,
-    cfg: RefineConfig | None = None,
+    cfg: RefineConfig,
     out_dir: str | Path | None = None,
     resume: bool = False,
     progress: bool = True,
     renderer: MeshRenderer | None = None,
 ) -> RefineResult:
+    run = _setup(capture, mesh, cfg, out_dir, renderer)
+    _start(run, resume)
+    _loop(run, progress)
+    return _finish(run)
+
+
+def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
+    """Renderer, initial mesh with colours, edge limits, pseudo-GT and density maps."""
     timer = _Timer()
-    train_ids = list(capture.train_ids)
+    train_ids = [int(i) for i in capture.train_ids]
     if not train_ids:
         raise ValueError("capture has no training views")
     cams = [v.camera for v in capture.views]
     renderer = renderer or MeshRenderer(cams, cfg.render)
-    rend_cfg = cfg.render
-    t0 = time.perf_counter()
-
     with timer("setup"):
         initial = prepare_initial(capture, mesh, renderer, train_ids)
         diag = bbox_diagonal(initial.positions)
@@ -122,136 +180,193 @@ def _refine(
             lo_lim = max(lo_lim, cfg.min_edge_pixels * foot)
             hi_lim = max(hi_lim, lo_lim)
         use_geo = cfg.loss.w_geo > 0
-        pseudo = render_pseudo_gt(renderer, initial, train_ids, rend_cfg.spp) if use_geo else {}
+        pseudo = render_pseudo_gt(renderer, initial, train_ids, cfg.render.spp) if use_geo else {}
         use_density = cfg.remesh.use_density and cfg.remesh_every > 0 and cfg.optimize_positions
         dmaps = density_maps(capture, train_ids) if use_density else {}
+    run = _Run(
+        cfg=cfg,
+        capture=capture,
+        renderer=renderer,
+        train_ids=train_ids,
+        initial=initial,
+        diag=diag,
+        lo_lim=lo_lim,
+        hi_lim=hi_lim,
+        pseudo=pseudo,
+        dmaps=dmaps,
+        timer=timer,
+        ckpt_path=Path(out_dir) / CHECKPOINT if out_dir is not None else None,
+    )
+    run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
+    run.images = {i: capture.views[i].image for i in train_ids}
+    run.masks = {i: capture.views[i].mask for i in train_ids}
+    run.rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in run.masks.items()}
+    return run
 
-    def update_density(mesh: Mesh) -> None:
-        renderer.set_mesh(mesh.positions, mesh.faces, mesh.attrs["color"])
-        mesh.set_attr("density", vertex_texture_density(renderer, capture, dmaps, mesh.positions))
 
-    ckpt_path = Path(out_dir) / CHECKPOINT if out_dir is not None else None
+def _start(run: _Run, resume: bool) -> None:
+    """The run state at its first step: from the checkpoint, or fresh from the initial mesh."""
+    cfg = run.cfg
     if resume:
-        if ckpt_path is None:
+        if run.ckpt_path is None:
             raise ValueError("resume needs out_dir")
-        state, start, extra = load_checkpoint(ckpt_path)
-        stats = extra["stats"]
-        call_index = int(extra["call_index"])
-        log.info("resuming from %s at step %d", ckpt_path, start)
+        run.state, run.done, extra = load_checkpoint(run.ckpt_path)
+        run.stats = extra["stats"]
+        run.call_index = int(extra["call_index"])
+        run.timer.restore(extra.get("seconds", {}))
+        log.info("resuming from %s at step %d", run.ckpt_path, run.done)
     else:
-        state = initial.copy()
+        run.state = run.initial.copy()
         ref = (
-            cfg.init_edge * diag
+            cfg.init_edge * run.diag
             if cfg.init_edge > 0
-            else mean_edge_length(state.positions, state.faces)
+            else mean_edge_length(run.state.positions, run.state.faces)
         )
-        init_state(state, float(np.clip(ref, lo_lim, hi_lim)))
-        start, call_index = 0, 0
-        stats = {"steps": [], "remesh": [], "vertices": [[0, state.V]]}
-        if use_density:
-            with timer("density"):
-                update_density(state)
+        init_state(run.state, float(np.clip(ref, run.lo_lim, run.hi_lim)))
+        run.stats = {"steps": [], "remesh": [], "vertices": [[0, run.state.V]]}
+        if run.use_density:
+            _update_density(run)
+    run.opt = AdaptiveOptimizer(cfg.optim, step=run.done, total_steps=cfg.iterations)
+    run.reg = Regularizer(run.state.V, run.state.faces)
 
-    opt = AdaptiveOptimizer(cfg.optim, step=start, total_steps=cfg.iterations)
-    reg = Regularizer(state.V, state.faces)
-    channels = ["rgb", "alpha"]
-    if use_geo:
-        channels += ["depth", "normal"]
-    images = {i: capture.views[i].image for i in train_ids}
-    masks = {i: capture.views[i].mask for i in train_ids}
-    rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in masks.items()}
 
-    def checkpoint(step: int) -> None:
-        if ckpt_path is not None:
-            save_checkpoint(ckpt_path, state, step, {"stats": stats, "call_index": call_index})
+def _update_density(run: _Run) -> None:
+    state = run.state
+    with run.timer("density"):
+        run.renderer.set_mesh(state.positions, state.faces, state.attrs["color"])
+        f = vertex_texture_density(run.renderer, run.capture, run.dmaps, state.positions)
+        state.set_attr("density", f)
 
+
+def _loop(run: _Run, progress: bool) -> None:
+    """Steps from ``run.done`` to ``cfg.iterations``; Ctrl-C leaves an exact checkpoint.
+
+    Each step computes its gradients first (the run state is untouched, so an interrupt
+    there checkpoints the previous step) and then commits them with SIGINT held
+    (:class:`DeferInterrupt`), so the state on disk always belongs to a whole step.
+    """
+    cfg = run.cfg
     bar = tqdm(
-        range(start, cfg.iterations),
-        initial=start,
+        range(run.done, cfg.iterations),
+        initial=run.done,
         total=cfg.iterations,
         disable=not progress,
         desc="refine",
         unit="step",
     )
-    step = start
+    hold = DeferInterrupt()
     try:
         for step in bar:
-            opt.advance()
-            rng = np.random.default_rng([cfg.seed, step])
-            views = rng.choice(
-                train_ids, size=min(cfg.views_per_step, len(train_ids)), replace=False
-            )
-            with timer("scene_update"):
-                renderer.set_mesh(state.positions, state.faces, state.attrs["color"])
-            terms: dict[str, float] = defaultdict(float)
-            for j, v in enumerate(views):
-                v = int(v)
-                seed = int(step * 64 + j)
-                with timer("render"):
-                    out = renderer.render(v, channels=channels, seed=seed)
-                with timer("loss"):
-                    grads = _image_losses(
-                        out,
-                        images[v],
-                        masks[v],
-                        rgb_masks[v],
-                        pseudo.get(v),
-                        cfg,
-                        diag,
-                        terms,
-                        len(views),
-                    )
-                with timer("backward"):
-                    renderer.backward(v, grads, seed=seed)
-            with timer("backward"):
-                d_pos, d_col = renderer.gradients()
-            with timer("optimizer"):
-                if cfg.loss.w_reg > 0 and cfg.optimize_positions:
-                    scale = reg.mean_edge_length(state.positions)
-                    r_val, r_grad, _ = reg(state.positions, scale, cfg.loss.w_normal_consistency)
-                    terms["reg"] = cfg.loss.w_reg * r_val
-                    d_pos = d_pos + cfg.loss.w_reg * r_grad
-                if cfg.optimize_positions:
-                    opt.step_positions(state, d_pos, reg.lap)
-                if cfg.optimize_colors:
-                    opt.step_colors(state, d_col)
-            terms["total"] = sum(v for k, v in terms.items() if k != "total")
-            stats["steps"].append({"step": step + 1, **{k: float(v) for k, v in terms.items()}})
-            bar.set_postfix(loss=f"{terms['total']:.4f}", V=state.V)
-
-            done = step + 1
-            if (
-                cfg.remesh_every > 0
-                and cfg.optimize_positions
-                and done % cfg.remesh_every == 0
-                and done < cfg.iterations
-            ):
-                with timer("remesh"):
-                    opt.update_ref_len(state, lo_lim, hi_lim)
-                    state, report = remesh(state, cfg.remesh, call_index=call_index)
-                    call_index += 1
-                    reg = Regularizer(state.V, state.faces)
-                stats["remesh"].append({"step": done, **report.counts()})
-                stats["vertices"].append([done, state.V])
-                if use_density and cfg.density_every > 0 and call_index % cfg.density_every == 0:
-                    with timer("density"):
-                        update_density(state)
-            if cfg.checkpoint_every > 0 and done % cfg.checkpoint_every == 0:
-                with timer("checkpoint"):
-                    checkpoint(done)
+            d_pos, d_col, terms = _gradients(run, step)
+            with hold:
+                _commit(run, d_pos, d_col, terms)
+                _remesh_phase(run)
+                if cfg.checkpoint_every > 0 and run.done % cfg.checkpoint_every == 0:
+                    _checkpoint(run)
+            bar.set_postfix(loss=f"{terms['total']:.4f}", V=run.state.V)
     except KeyboardInterrupt:
-        checkpoint(step)
-        log.warning("interrupted at step %d; checkpoint written to %s", step, ckpt_path)
+        if hold.dirty:
+            log.warning("interrupted inside step %d; the last checkpoint is kept", run.done + 1)
+        else:
+            _checkpoint(run)
+            log.warning("interrupted after step %d; checkpoint in %s", run.done, run.ckpt_path)
         raise
     finally:
         bar.close()
-    stats["vertices"].append([cfg.iterations, state.V])
-    stats["seconds"] = dict(timer.seconds)
-    stats["seconds"]["total"] = time.perf_counter() - t0
+
+
+def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Render the step's views and return (dL/dpositions, dL/dcolours, loss terms)."""
+    cfg, renderer, timer, state = run.cfg, run.renderer, run.timer, run.state
+    rng = np.random.default_rng([cfg.seed, step])
+    views = rng.choice(
+        run.train_ids, size=min(cfg.views_per_step, len(run.train_ids)), replace=False
+    )
+    with timer("scene_update"):
+        renderer.set_mesh(state.positions, state.faces, state.attrs["color"])
+    terms: dict[str, float] = defaultdict(float)
+    for j, v in enumerate(int(v) for v in views):
+        seed = int(step * 64 + j)
+        with timer("render"):
+            out = renderer.render(v, channels=run.channels, seed=seed)
+        with timer("loss"):
+            grads = _image_losses(
+                out,
+                run.images[v],
+                run.masks[v],
+                run.rgb_masks[v],
+                run.pseudo.get(v),
+                cfg,
+                run.diag,
+                terms,
+                len(views),
+            )
+        with timer("backward"):
+            renderer.backward(v, grads, seed=seed)
+    with timer("backward"):
+        d_pos, d_col = renderer.gradients()
+    return d_pos, d_col, terms
+
+
+def _commit(run: _Run, d_pos: np.ndarray, d_col: np.ndarray, terms: dict) -> None:
+    """Regularizer, optimizer steps and per-step statistics (mutates the run state)."""
+    cfg, state = run.cfg, run.state
+    run.opt.advance()
+    with run.timer("optimizer"):
+        if cfg.loss.w_reg > 0 and cfg.optimize_positions:
+            scale = run.reg.mean_edge_length(state.positions)
+            r_val, r_grad, _ = run.reg(state.positions, scale, cfg.loss.w_normal_consistency)
+            terms["reg"] = cfg.loss.w_reg * r_val
+            d_pos = d_pos + cfg.loss.w_reg * r_grad
+        if cfg.optimize_positions:
+            run.opt.step_positions(state, d_pos, run.reg.lap)
+        if cfg.optimize_colors:
+            run.opt.step_colors(state, d_col)
+    terms["total"] = sum(v for k, v in terms.items() if k != "total")
+    run.done += 1
+    run.stats["steps"].append({"step": run.done, **{k: float(v) for k, v in terms.items()}})
+
+
+def _remesh_phase(run: _Run) -> None:
+    """Every ``remesh_every`` steps (not after the last): update ref_len, remesh, density."""
+    cfg, done = run.cfg, run.done
+    if not (cfg.remesh_every > 0 and cfg.optimize_positions):
+        return
+    if done % cfg.remesh_every != 0 or done >= cfg.iterations:
+        return
+    with run.timer("remesh"):
+        run.opt.update_ref_len(run.state, run.lo_lim, run.hi_lim)
+        run.state, report = remesh(run.state, cfg.remesh, call_index=run.call_index)
+        run.call_index += 1
+        run.reg = Regularizer(run.state.V, run.state.faces)
+    run.stats["remesh"].append({"step": done, **report.counts()})
+    run.stats["vertices"].append([done, run.state.V])
+    if run.use_density and cfg.density_every > 0 and run.call_index % cfg.density_every == 0:
+        _update_density(run)
+
+
+def _checkpoint(run: _Run) -> None:
+    if run.ckpt_path is None:
+        return
+    with run.timer("checkpoint"):
+        extra = {
+            "stats": run.stats,
+            "call_index": run.call_index,
+            "seconds": {**run.timer.seconds, "elapsed": run.timer.total()},
+        }
+        save_checkpoint(run.ckpt_path, run.state, run.done, extra)
+
+
+def _finish(run: _Run) -> RefineResult:
+    """Statistics of the whole run (all resumed segments) and the final checkpoint."""
+    state, stats = run.state, run.stats
+    stats["vertices"].append([run.cfg.iterations, state.V])
+    stats["seconds"] = dict(run.timer.seconds)
+    stats["seconds"]["total"] = run.timer.total()
     stats["final_vertices"] = state.V
     stats["final_faces"] = state.F
-    checkpoint(cfg.iterations)
-    return RefineResult(mesh=state, initial=initial, stats=stats)
+    _checkpoint(run)
+    return RefineResult(mesh=state, initial=run.initial, stats=stats)
 
 
 def pixel_footprint(mesh: Mesh, cams) -> float:
