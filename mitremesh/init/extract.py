@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import InputError
 from ..geometry import unique_edges
 from ..mesh import Mesh, compact
+from ..remesh import collapse_degenerate, degenerate_faces
 from .grid import VoxelGrid
 
 log = logging.getLogger(__name__)
@@ -134,6 +135,10 @@ def clean_mesh(mesh: Mesh, min_component_fraction: float = 0.05, keep_largest: b
     used = np.zeros(mesh.V, dtype=bool)
     used[f.ravel()] = True
     out = compact(Mesh(mesh.positions, f, mesh.attrs, mesh.rules), used)
+    n_deg = int(degenerate_faces(out).sum())
+    if n_deg:
+        out, left = collapse_degenerate(out)
+        report.append(f"collapsed {n_deg - left} zero-area faces ({left} left)")
     for line in report:
         log.info("clean-up: %s", line)
     return out, report

@@ -7,11 +7,15 @@ with the merge rules of :mod:`mitremesh.mesh` (second moments merge as ((√a+�
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import scipy.sparse as sp
 
 from ..config import OptimConfig
 from ..mesh import Mesh
+
+log = logging.getLogger(__name__)
 
 STATE = {"m1": 3, "m2": 1, "nu": 1, "c_m1": 3, "c_m2": 3}
 
@@ -38,6 +42,26 @@ class AdaptiveOptimizer:
         self.cfg = cfg
         self.step_count = int(step)
         self.total_steps = int(total_steps)
+        #: gradient rows dropped because they held NaN or infinity (never enter the state)
+        self.dropped = {"positions": 0, "colors": 0}
+
+    def _finite(self, grad: np.ndarray, name: str) -> np.ndarray:
+        """``grad`` (V, k) with its non-finite rows set to zero (counted, warned once)."""
+        bad = ~np.isfinite(grad).all(axis=1)
+        if not bad.any():
+            return grad
+        if not any(self.dropped.values()):
+            log.warning(
+                "%d of %d %s gradient rows are not finite (degenerate faces?); they are "
+                "dropped, and the total is counted in stats.json",
+                int(bad.sum()),
+                len(grad),
+                name,
+            )
+        self.dropped[name] += int(bad.sum())
+        grad = grad.copy()
+        grad[bad] = 0.0
+        return grad
 
     def decay(self) -> float:
         """Learning-rate factor of the final phase: 1 until ``decay_start``·total steps, then
@@ -65,7 +89,7 @@ class AdaptiveOptimizer:
         b1, b2 = cfg.betas
         t = self.step_count
         m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
-        g = grad + cfg.w_lap * nu * (lap @ mesh.positions)
+        g = self._finite(grad + cfg.w_lap * nu * (lap @ mesh.positions), "positions")
         if t > 1 and cfg.clip > 0:
             lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
             # A component that has had no gradient yet (lim == 0) must not stay frozen.
@@ -83,6 +107,7 @@ class AdaptiveOptimizer:
         b1, b2 = self.cfg.color_betas
         t = self.step_count
         m1, m2 = mesh.attrs["c_m1"], mesh.attrs["c_m2"]
+        grad = self._finite(grad, "colors")
         m1[:] = b1 * m1 + (1 - b1) * grad
         m2[:] = b2 * m2 + (1 - b2) * grad * grad
         upd = (m1 / (1 - b1**t)) / (np.sqrt(m2 / (1 - b2**t)) + 1e-8)

@@ -142,6 +142,7 @@ class _Run:
     images: dict = field(default_factory=dict)
     masks: dict = field(default_factory=dict)
     rgb_masks: dict = field(default_factory=dict)
+    nonfinite_start: tuple[int, int] = (0, 0)  # renderer's dropped-row counts at the start
 
     @property
     def use_density(self) -> bool:
@@ -201,6 +202,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     run.images = {i: capture.views[i].image for i in train_ids}
     run.masks = {i: capture.views[i].mask for i in train_ids}
     run.rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in run.masks.items()}
+    run.nonfinite_start = tuple(renderer.scene.nonfinite_rows)
     return run
 
 
@@ -304,7 +306,14 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
         with timer("backward"):
             renderer.backward(v, grads, seed=seed)
     with timer("backward"):
+        before = sum(renderer.scene.nonfinite_rows)
         d_pos, d_col = renderer.gradients()
+        if sum(renderer.scene.nonfinite_rows) > before and before == sum(run.nonfinite_start):
+            log.warning(
+                "step %d: the renderer's gradient has non-finite rows (degenerate faces?); "
+                "they are dropped and counted in stats.json (nonfinite_gradient_rows)",
+                step + 1,
+            )
     return d_pos, d_col, terms
 
 
@@ -365,6 +374,15 @@ def _finish(run: _Run) -> RefineResult:
     stats["seconds"]["total"] = run.timer.total()
     stats["final_vertices"] = state.V
     stats["final_faces"] = state.F
+    now = run.renderer.scene.nonfinite_rows
+    counts = {
+        "renderer_positions": now[0] - run.nonfinite_start[0],
+        "renderer_colors": now[1] - run.nonfinite_start[1],
+        "optimizer_positions": run.opt.dropped["positions"],
+        "optimizer_colors": run.opt.dropped["colors"],
+    }
+    prev = stats.get("nonfinite_gradient_rows", {})  # earlier segments of a resumed run
+    stats["nonfinite_gradient_rows"] = {k: v + int(prev.get(k, 0)) for k, v in counts.items()}
     _checkpoint(run)
     return RefineResult(mesh=state, initial=run.initial, stats=stats)
 

@@ -42,14 +42,17 @@ def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: 
     v0, v1, v2 = (positions[faces[:, i]] for i in range(3))
     e1, e2 = v1 - v0, v2 - v0
     c = np.cross(e1, e2)
-    norm = np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-20)
-    n = c / norm
+    norm = np.linalg.norm(c, axis=1, keepdims=True)
+    # zero-area faces have no normal: they take no part (no 1/0 gradient through them)
+    live = norm > 1e-12 * max(float((e1 * e1).sum(axis=1).mean()), 1e-300)
+    norm = np.where(live, norm, 1.0)
+    n = np.where(live, c / norm, 0.0)
     m = sp.identity(len(faces), format="csr") - adj_mean
     r = m @ n  # (F, 3) residual N_f - mean of neighbours
     nf = max(len(faces), 1)
     value = float((r * r).sum() / nf)
     gn = (2.0 / nf) * (m.T @ r)
-    gc = (gn - n * (gn * n).sum(axis=1, keepdims=True)) / norm  # through the normalization
+    gc = np.where(live, (gn - n * (gn * n).sum(axis=1, keepdims=True)) / norm, 0.0)
     g1 = np.cross(e2, gc)
     g2 = np.cross(gc, e1)
     idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])

@@ -9,7 +9,7 @@ full pass (collapse -> split -> pack -> flip every m-th call).
 from __future__ import annotations
 
 from .carry import Step, carry_column, carry_mesh
-from .collapse import collapse_edges
+from .collapse import collapse_degenerate, collapse_edges, degenerate_faces
 from .flip import flip_edges
 from .pack import pack
 from .remesh import RemeshReport, flip_due, remesh
@@ -18,6 +18,8 @@ from .thresholds import mesh_thresholds, vertex_thresholds
 from .topology import Topology, build_topology, directed_edges_unique
 
 __all__ = [
+    "collapse_degenerate",
+    "degenerate_faces",
     "RemeshReport",
     "Step",
     "Topology",

@@ -160,3 +160,48 @@ def collapse_edges(
     parents = identity_parents(V)
     parents[keep, 1] = np.where(midpoint, gone, keep)
     return Step(carry_mesh(mesh, parents, faces[alive]), parents, int(len(chosen)))
+
+
+def degenerate_faces(mesh: Mesh, rel_area: float = 1e-8) -> np.ndarray:
+    """(F,) bool: faces whose area is below ``rel_area`` × (mean edge length)²."""
+    xyz = soa(mesh.positions)
+    f = mesh.faces
+    area = 0.5 * norm(triangle_normals(xyz, f[:, 0], f[:, 1], f[:, 2]))
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    mean_len = float(lengths(xyz, e[:, 0], e[:, 1]).mean()) if len(f) else 0.0
+    return area < rel_area * mean_len**2
+
+
+def collapse_degenerate(
+    mesh: Mesh, rel_area: float = 1e-8, max_rounds: int = 10
+) -> tuple[Mesh, int]:
+    """Collapse (near-)zero-area faces, e.g. marching-cubes slivers, keeping the mesh manifold.
+
+    Each round collapses one edge of every degenerate face that passes the link condition
+    (:func:`collapse_edges` with ``lo`` set so that only those faces are flagged), then packs.
+
+    Args:
+        mesh: a manifold, consistently oriented mesh.
+        rel_area: a face is degenerate below ``rel_area`` × (mean edge length)².
+        max_rounds: collapse rounds at most.
+
+    Returns:
+        (mesh, remaining): the cleaned mesh and the number of degenerate faces left (0
+        unless the link condition blocked every collapse of some).
+    """
+    from .pack import pack
+
+    rng = np.random.default_rng(0)
+    for _ in range(max_rounds):
+        bad = degenerate_faces(mesh, rel_area)
+        if not bad.any():
+            return mesh, 0
+        f = mesh.faces
+        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        mean_len = float(lengths(soa(mesh.positions), e[:, 0], e[:, 1]).mean())
+        lo = np.sqrt(2.0 * rel_area) * mean_len  # area < lo²/2 flags exactly the degenerate
+        step = collapse_edges(mesh, lo, rng=rng, shortest_prob=1.0)
+        if step.count == 0:
+            break
+        mesh = pack(step.mesh).mesh
+    return mesh, int(degenerate_faces(mesh, rel_area).sum())

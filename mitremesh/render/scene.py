@@ -195,6 +195,8 @@ class MeshScene:
         self.edge_capacity = 0
         self._edge_key: tuple | None = None
         self._faces: np.ndarray | None = None  # (F, 3) faces of the last update
+        #: rows of (position, colour) gradients dropped as non-finite since construction
+        self.nonfinite_rows = [0, 0]
         self._k_pos = keys.shape_key(SHAPE_ID, keys.VERTEX_POSITIONS)
         self._k_faces = keys.shape_key(SHAPE_ID, keys.FACES)
         self._k_color = keys.attribute_key(SHAPE_ID, keys.VERTEX_COLOR)
@@ -315,4 +317,11 @@ class MeshScene:
             else:
                 g = np.zeros((self.n_vertices, 3))
             out.append(g)
+        # Coincident vertices (zero-length edges) make the smooth-normal derivative 0/0 at
+        # the vertices of that face; such rows carry no usable direction and are dropped.
+        for k, g in enumerate(out):
+            bad = ~np.isfinite(g).all(axis=1)
+            if bad.any():
+                g[bad] = 0.0
+                self.nonfinite_rows[k] += int(bad.sum())
         return out[0], out[1]
