@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and an atomic rename."""
@@ -48,3 +50,66 @@ def jsonable(x):
 def write_json_atomic(path: str | os.PathLike, obj, indent: int = 1) -> None:
     """Write ``jsonable(obj)`` as JSON, atomically."""
     write_text_atomic(path, json.dumps(jsonable(obj), indent=indent))
+
+
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its closest ancestor that exists."""
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _probe_writable(folder: Path, what: str) -> None:
+    """Create and delete a temporary file in ``folder``; InputError when that fails."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".mitremesh-probe.")
+    except OSError as e:
+        raise InputError(
+            f"{what}: cannot write into {folder} ({e.strerror or e}); expected a writable folder"
+        ) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_output_path(
+    out: str | os.PathLike,
+    inputs: list[str | os.PathLike | None] = (),
+    folder: bool = True,
+    flag: str = "--out",
+    files: tuple[str, ...] = (),
+) -> Path:
+    """Check that ``out`` can be written and is none of the ``inputs``; create nothing.
+
+    Cheap, so commands call it before any expensive work. ``out`` is a folder (``folder``)
+    or a file. It must not lie under a plain file, must be writable (a probe file is made
+    and removed in ``out`` or its nearest existing ancestor) and must not be one of
+    ``inputs`` (files, or folders such as a capture folder: pass the folder of a capture
+    given as a file); nor may any of the ``files`` that a folder output will hold.
+
+    Returns:
+        ``out`` as a Path.
+
+    Raises:
+        InputError: naming ``flag``, the path and what was expected.
+    """
+    out = Path(out)
+    where = f"{flag} {out}"
+    if out.exists() and out.is_dir() != folder:
+        raise InputError(
+            f"{where}: exists and is a {'file' if folder else 'folder'}; expected "
+            f"{'a folder' if folder else 'a file path'}"
+        )
+    base = _nearest_existing(out.absolute())
+    if not base.is_dir():
+        raise InputError(f"{where}: {base} is a file, not a folder; expected a folder path")
+    _probe_writable(base, where)
+    res = out.resolve()
+    for p in inputs:
+        if p is None:
+            continue
+        q = Path(p).resolve()
+        if res == q:
+            raise InputError(f"{where}: is also an input; expected a new path (inputs are kept)")
+        if q in {(res / f).resolve() for f in files}:
+            raise InputError(f"{where}: writing {q.name} there would overwrite the input {p}")
+    return out

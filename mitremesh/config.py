@@ -120,7 +120,8 @@ class RenderConfig:
     """Differentiable rendering of vertex-coloured meshes.
 
     Attributes:
-        variant: Mitsuba variant; None = $MITREMESH_VARIANT or llvm_ad_rgb.
+        variant: Mitsuba variant; None = the active one, else $MITREMESH_VARIANT or
+            llvm_ad_rgb.
         spp: samples per pixel of the interior (primal/colour) pass.
         spp_silhouette: samples of the projective silhouette pass per pixel of projected
             silhouette length (the MeshRenderer's count; rounded up to a power of two, at

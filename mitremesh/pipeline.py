@@ -12,7 +12,7 @@ import logging
 from pathlib import Path
 
 from . import config as config_mod
-from .atomic import write_json_atomic
+from .atomic import check_output_path, write_json_atomic
 from .config import RefineConfig
 from .errors import InputError
 from .io.meshes import save_mesh
@@ -38,7 +38,11 @@ def load_inputs(
 
     The mesh comes from ``mesh``, else from the scene XML, else from the initial-mesh step
     ``init`` (visual hull from masks, TSDF of depth maps or of a 3DGS PLY).
+
+    Raises:
+        InputError: no mesh source, or the mesh lies outside every camera's view.
     """
+    from .io.camera import require_in_view
     from .io.capture import load_capture
     from .io.meshes import load_mesh
 
@@ -51,21 +55,22 @@ def load_inputs(
     else:
         capture = load_capture(capture, downscale=downscale)
     if mesh is not None:
-        return capture, load_mesh(mesh)
-    if init is None and xml_mesh is not None:
-        return capture, xml_mesh
-    if init is None:
+        loaded, source = load_mesh(mesh), str(mesh)
+    elif init is None and xml_mesh is not None:
+        loaded, source = xml_mesh, f"{scene}: the scene's mesh"
+    elif init is None:
         raise InputError("no initial mesh: give --mesh PATH, a scene XML with a mesh, or --init")
-    from .init import initial_mesh
+    else:
+        from .init import initial_mesh
 
-    return capture, initial_mesh(capture, method=init, gaussians_path=gaussians, depth_dir=depth)
+        loaded = initial_mesh(capture, method=init, gaussians_path=gaussians, depth_dir=depth)
+        source = f"--init {init}: the initial mesh"
+    require_in_view(loaded.positions, capture.cameras, source)
+    return capture, loaded
 
 
-def _check_outputs_do_not_clobber(out_dir: Path, inputs: list[Path]) -> None:
-    outs = {out_dir / n for n in ("refined.ply", "stats.json", "config.toml", "checkpoint.npz")}
-    for p in inputs:
-        if p is not None and Path(p).resolve() in {o.resolve() for o in outs}:
-            raise InputError(f"{p}: output folder {out_dir} would overwrite this input file")
+#: The result files of :func:`refine_to_folder` that must not overwrite an input.
+RESULT_FILES = ("refined.ply", "stats.json", "config.toml", "checkpoint.npz")
 
 
 def refine_to_folder(
@@ -85,7 +90,7 @@ def refine_to_folder(
     """
     cfg = cfg or RefineConfig()
     out = Path(out_dir)
-    _check_outputs_do_not_clobber(out, list(inputs or []))
+    check_output_path(out, list(inputs or []), files=RESULT_FILES)
     out.mkdir(parents=True, exist_ok=True)
     config_mod.save(cfg, out / "config.toml")
     renderer = MeshRenderer([v.camera for v in capture.views], cfg.render)
@@ -93,7 +98,6 @@ def refine_to_folder(
         capture, mesh, cfg, out_dir=out, resume=resume, progress=progress, renderer=renderer
     )
     refined = result.mesh.with_attrs(["color"])
-    save_mesh(out / "refined.ply", refined)
 
     test_ids = list(capture.test_ids) or list(capture.train_ids)[:3]
     m_init, r_init = render_metrics(renderer, capture, result.initial, test_ids)
@@ -126,6 +130,8 @@ def refine_to_folder(
         )
     stats = dict(result.stats)
     stats["summary"] = summary
+    # every metric is computed before the first result file: a failure leaves none
+    save_mesh(out / "refined.ply", refined)
     write_json_atomic(out / "stats.json", stats)
     show = test_ids[:3]
     before_after_png(

@@ -236,7 +236,7 @@ def test_cli_refine_writes_outputs_and_keeps_input(band_scene, tmp_path):
         "1",
         "--quiet",
     )
-    assert r.returncode == 2 and "overwrite" in r.stderr
+    assert r.returncode == 2 and "overwrite" in r.stderr, r.stderr
 
 
 def test_cli_refine_from_scene_xml(band_scene, loaded, tmp_path):

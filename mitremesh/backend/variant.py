@@ -6,6 +6,7 @@ import importlib
 import logging
 import os
 import sys
+import weakref
 from collections.abc import Callable
 
 from .llvm import BackendError, configure_libllvm
@@ -22,6 +23,8 @@ PLUGIN_MODULES = ("mitremesh.render.integrator", "mitremesh.render.gaussians")
 # kind -> name -> factory(props) ; filled by the render layer through @plugin.
 _PLUGINS: dict[tuple[str, str], Callable] = {}
 _REGISTERED: set[tuple[str, str, str]] = set()
+# Objects holding Mitsuba scenes/sensors of the active variant (see track()).
+_LIVE: weakref.WeakSet = weakref.WeakSet()
 
 
 def plugin(kind: str, name: str) -> Callable[[Callable], Callable]:
@@ -40,7 +43,9 @@ def plugin(kind: str, name: str) -> Callable[[Callable], Callable]:
 
 
 def resolve_variant(variant: str | None) -> str:
-    v = variant or os.environ.get("MITREMESH_VARIANT") or DEFAULT_VARIANT
+    """``variant`` with aliases expanded; None = the active variant, else
+    ``$MITREMESH_VARIANT``, else llvm_ad_rgb."""
+    v = variant or active_variant() or os.environ.get("MITREMESH_VARIANT") or DEFAULT_VARIANT
     return ALIASES.get(v, v)
 
 
@@ -53,14 +58,36 @@ def active_variant() -> str | None:
     return mi.variant()
 
 
-def ensure(variant: str | None = None):
-    """Make Mitsuba usable with ``variant`` (default llvm_ad_rgb) and register our plugins.
+def track(obj: object) -> None:
+    """Note that ``obj`` holds Mitsuba objects of the active variant (until it is freed):
+    :func:`ensure` then refuses to switch variant, which would invalidate them."""
+    _LIVE.add(obj)
 
-    Safe to call many times: the variant is set only when it changes and each plugin is
-    registered once per variant. Returns the ``mitsuba`` module.
+
+def _check_switch(current: str | None, variant: str) -> None:
+    if current is None or current == variant:
+        return
+    live = list(_LIVE)
+    if live:
+        names = sorted({type(o).__name__ for o in live})
+        raise BackendError(
+            f"cannot switch the Mitsuba variant from {current!r} to {variant!r}: {len(live)} "
+            f"object(s) built under {current!r} are alive ({', '.join(names)}); free them "
+            "first, or choose the variant before building anything"
+        )
+
+
+def ensure(variant: str | None = None):
+    """Make Mitsuba usable with ``variant`` and register our plugins.
+
+    ``variant`` None keeps the active variant (a process that chose ``cuda_ad_rgb`` stays
+    on it); with none active it is ``$MITREMESH_VARIANT`` or llvm_ad_rgb. Safe to call many
+    times: the variant is set only when it changes and each plugin is registered once per
+    variant. Returns the ``mitsuba`` module.
 
     Raises:
-        BackendError: the variant is unknown or cannot run here (no libLLVM >= 16, no GPU).
+        BackendError: the variant is unknown or cannot run here (no libLLVM >= 16, no GPU),
+            or switching it would invalidate live objects (see :func:`track`).
     """
     variant = resolve_variant(variant)
     if variant.startswith("llvm") and "drjit" not in sys.modules:
@@ -75,8 +102,14 @@ def ensure(variant: str | None = None):
         what = "a CUDA GPU and driver" if backend == dr.JitBackend.CUDA else "libLLVM >= 16"
         raise BackendError(f"variant {variant!r} is not available on this machine (needs {what})")
     if mi.variant() != variant:
+        _check_switch(mi.variant(), variant)
         mi.set_variant(variant)
         log.debug("mitsuba variant set to %s", variant)
+    _register_plugins(mi, variant)
+    return mi
+
+
+def _register_plugins(mi, variant: str) -> None:
     for name in PLUGIN_MODULES:
         if name not in sys.modules:
             importlib.import_module(name)
@@ -88,7 +121,6 @@ def ensure(variant: str | None = None):
         cls = factory()
         register(name, lambda props, _cls=cls: _cls(props))
         _REGISTERED.add(key)
-    return mi
 
 
 class single_threaded:

@@ -3,7 +3,9 @@
 A sub-command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args) -> int``; modules are discovered automatically, so adding a command is adding
 a file. Errors caused by input (:class:`~mitremesh.errors.InputError`, missing files, an
-unusable backend) print one line and exit with code 2.
+unusable backend, OS errors on a path, errors from deep inside that name a file of the
+command line: see :func:`input_error_message`) print one line and exit with code 2; any
+other exception is a bug and keeps its traceback (exit code 1).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import importlib
 import logging
 import pkgutil
 import sys
+from pathlib import Path
 
 from ..errors import InputError
 
@@ -47,10 +50,49 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def input_error_message(exc: BaseException, argv: list[str]) -> str | None:
+    """The one-line message of ``exc`` when it is caused by input, else None (a bug).
+
+    Input errors: :class:`InputError`, a :class:`BackendError`, an ``OSError`` about a file
+    (missing input, unwritable output, a path under a plain file, ...), and an error from
+    deep inside (numpy, Mitsuba's ``RuntimeError``) whose message names a file given on
+    the command line.
+    """
     from ..backend import BackendError
 
+    if isinstance(exc, InputError | BackendError):
+        return _one_line(exc)
+    if isinstance(exc, OSError) and exc.filename:
+        what = exc.strerror or ("file not found" if isinstance(exc, FileNotFoundError) else exc)
+        return _one_line(f"{exc.filename}: {what}")
+    if isinstance(exc, FileNotFoundError):
+        return _one_line(exc)
+    if isinstance(exc, ValueError | RuntimeError | OSError):
+        text = _one_line(exc)
+        for a in _path_args(argv):
+            if a in text or str(Path(a).resolve()) in text:
+                return text if text.startswith(a) else f"{a}: {text}"
+    return None
+
+
+def _path_args(argv: list[str]) -> list[str]:
+    """The arguments that look like file paths (a folder separator or a suffix like .ply)."""
+    return [a for a in argv if not a.startswith("-") and ("/" in a or Path(a).suffix[1:].isalpha())]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``mitremesh`` command line; returns the exit code.
+
+    Exit codes: 0 success, 2 bad input (one line on stderr naming the file or field and
+    what was expected), 130 interrupted; any other exception is a bug and propagates with
+    its traceback (exit code 1).
+    """
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -65,17 +107,15 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["MITREMESH_VARIANT"] = args.variant
     try:
         return int(args._run(args) or 0)
-    except (InputError, FileNotFoundError, BackendError) as e:
-        msg = (
-            str(e)
-            if not isinstance(e, FileNotFoundError) or not e.filename
-            else (f"{e.filename}: {e.strerror or 'file not found'}")
-        )
-        print(f"mitremesh {args.command}: error: {msg}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print(f"mitremesh {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        msg = input_error_message(e, argv)
+        if msg is None:
+            raise
+        print(f"mitremesh {args.command}: error: {msg}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -56,15 +56,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..atomic import check_output_path
     from ..errors import InputError
     from ..gaussians import bind_gaussians
     from ..io.gaussian_ply import save_gaussians
     from ..io.meshes import load_mesh
 
-    if args.out.resolve() == args.mesh.resolve():
-        raise InputError(f"--out {args.out} would overwrite the input mesh")
     if args.out.suffix.lower() != ".ply":
         raise InputError(f"--out {args.out}: a 3DGS file must end in .ply")
+    check_output_path(args.out, [args.mesh], folder=False)
     mesh = load_mesh(args.mesh)
     try:
         g = bind_gaussians(

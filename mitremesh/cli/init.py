@@ -69,7 +69,7 @@ def build_config(args):
 
 
 def run(args) -> int:
-    from ..errors import InputError
+    from ..atomic import check_output_path
     from ..init import initial_mesh
     from ..init.initial import choose_method, mesh_summary
     from ..io.capture import load_capture
@@ -77,8 +77,7 @@ def run(args) -> int:
 
     cfg = build_config(args)
     inputs = [p for p in (args.capture, args.gaussians, args.depth) if p is not None]
-    if any(Path(p).resolve() == args.out.resolve() for p in inputs):
-        raise InputError(f"{args.out}: the output would overwrite an input")
+    check_output_path(args.out, inputs, folder=False)
     method = "gaussians" if args.gaussians else "depth" if args.depth else "auto"
     if args.masks:
         method = "visual_hull"

@@ -47,9 +47,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def build_config(args):
     from ..config import RefineConfig, load, preset
+    from ..errors import InputError
 
     cfg = load(RefineConfig, args.config) if args.config else preset(args.preset)
     if args.iterations is not None:
+        if args.iterations < 1:
+            raise InputError(f"--iterations must be >= 1, got {args.iterations}")
         cfg.iterations = args.iterations
     if args.downscale is not None:
         cfg.downscale = args.downscale
@@ -69,13 +72,19 @@ def build_config(args):
 
 
 def run(args) -> int:
+    from ..atomic import check_output_path
     from ..errors import InputError
     from ..io.meshes import load_mesh
-    from ..pipeline import load_inputs, refine_to_folder
+    from ..pipeline import RESULT_FILES, load_inputs, refine_to_folder
 
     if (args.capture is None) == (args.scene is None):
         raise InputError("give exactly one of --capture DIR or --scene scene.xml")
     cfg = build_config(args)
+    inputs = [args.capture, args.scene, args.mesh, args.gt, args.gaussians, args.depth]
+    source = args.capture if args.capture is not None else args.scene
+    if source.is_file():  # a transforms.json / cameras.npz / scene.xml: its folder holds inputs
+        inputs.append(source.parent)
+    check_output_path(args.out, inputs, files=RESULT_FILES)
     capture, mesh = load_inputs(
         capture=args.capture,
         scene=args.scene,
@@ -94,7 +103,7 @@ def run(args) -> int:
         gt=gt,
         resume=args.resume,
         progress=not args.quiet,
-        inputs=[p for p in (args.mesh, args.gt, args.gaussians) if p is not None],
+        inputs=[p for p in inputs if p is not None],
     )
     keys = [
         "vertices_init",

@@ -83,7 +83,7 @@ def _orbit(mesh, count: int, res: int, up: str):
 def run(args) -> int:
     import numpy as np
 
-    from ..atomic import write_text_atomic
+    from ..atomic import check_output_path, write_text_atomic
     from ..config import RelightConfig, load
     from ..errors import InputError
     from ..io.meshes import load_mesh, save_mesh
@@ -91,6 +91,10 @@ def run(args) -> int:
     from ..relight.pipeline import save_relit
 
     cfg = load(RelightConfig, args.config) if args.config else RelightConfig()
+    check_output_path(args.out, [args.mesh, args.materials, args.gaussians, args.capture])
+    for source in [*args.envmap, args.train_envmap]:  # decode every light before any work
+        if source is not None:
+            Envmap.load(source)
     for name in ("iterations", "estimate_iterations"):
         if getattr(args, name) is not None:
             setattr(cfg, name, getattr(args, name))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..backend import ensure, keys
+from ..backend import ensure, keys, track
 from ..io.camera import Camera
 
 
@@ -24,6 +24,7 @@ class MeshRaycaster:
 
     def __init__(self, positions: np.ndarray, faces: np.ndarray, variant: str | None = None):
         mi = ensure(variant)
+        track(self)
         self._mi = mi
         positions = np.asarray(positions, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)

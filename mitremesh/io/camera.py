@@ -16,6 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..errors import InputError
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -94,6 +96,17 @@ class Camera:
         u = self.fx * pc[:, 0] / zs + self.cx
         v = self.fy * pc[:, 1] / zs + self.cy
         return np.stack([u, v], axis=1), z
+
+    def in_view(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool: the (N, 3) world points lie in front of ``near`` and inside the image."""
+        uv, z = self.project(points)
+        return (
+            (z > self.near)
+            & (uv[:, 0] >= 0)
+            & (uv[:, 0] < self.width)
+            & (uv[:, 1] >= 0)
+            & (uv[:, 1] < self.height)
+        )
 
     def pixel_rays(self) -> tuple[np.ndarray, np.ndarray]:
         """World-space rays through every pixel centre.
@@ -180,3 +193,22 @@ def orbit_cameras(
             )
         )
     return cams
+
+
+def require_in_view(points: np.ndarray, cameras: list[Camera], source: str) -> None:
+    """Raise InputError unless some of the (N, 3) ``points`` lie in some camera's view.
+
+    A mesh outside every frustum gets no gradient at all: refining it would silently return
+    the input (typically a mesh in another coordinate frame than the cameras).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if any(c.in_view(pts).any() for c in cameras):
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centers = np.array([c.center for c in cameras])
+    raise InputError(
+        f"{source}: no vertex lies inside any of the {len(cameras)} camera views (mesh box "
+        f"{np.round(lo, 3).tolist()} to {np.round(hi, 3).tolist()}, cameras around "
+        f"{np.round(centers.mean(axis=0), 3).tolist()}); expected the mesh in the capture's "
+        "world frame"
+    )

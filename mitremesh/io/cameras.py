@@ -279,6 +279,25 @@ def decompose_projection(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return k, w2c
 
 
+def _dtu_camera(p: np.ndarray, width: int, height: int, name: str, where: str):
+    """(Camera, K) of the (3, 4) projection ``p``; FormatError naming ``where`` when ``p``
+    is no camera (singular 3x3 part, e.g. all zeros, or a non-finite decomposition)."""
+    m = p[:3, :3]
+    scale = float(np.abs(m).max())
+    if scale == 0 or abs(np.linalg.det(m / scale)) < 1e-12:
+        raise FormatError(
+            f"{where}: singular projection matrix (its 3x3 part has rank "
+            f"{np.linalg.matrix_rank(m)}); expected a full-rank camera projection"
+        )
+    k, w2c = decompose_projection(p)
+    try:
+        cam = Camera(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2] + 0.5, cy=k[1, 2] + 0.5,
+                     width=width, height=height, c2w=np.linalg.inv(w2c), name=name)  # fmt: skip
+    except (ValueError, np.linalg.LinAlgError) as e:
+        raise FormatError(f"{where}: not a valid camera projection ({e})") from None
+    return cam, k
+
+
 def load_dtu(
     path: str | os.PathLike, width: int, height: int, indices: list[int] | None = None
 ) -> CameraSet:
@@ -315,20 +334,9 @@ def load_dtu(
             raise FormatError(f"{path}: world_mat_{i}/scale_mat_{i} must be 4x4")
         if not (np.isfinite(wm).all() and np.isfinite(sm).all()):
             raise FormatError(f"{path}: world_mat_{i} or scale_mat_{i} is not finite")
-        k, w2c = decompose_projection(wm[:3] @ sm)
+        cam, k = _dtu_camera(wm[:3] @ sm, width, height, f"{i:06d}", f"{path}: world_mat_{i}")
         skew = max(skew, abs(float(k[0, 1])))
-        cams.append(
-            Camera(
-                fx=k[0, 0],
-                fy=k[1, 1],
-                cx=k[0, 2] + 0.5,
-                cy=k[1, 2] + 0.5,
-                width=width,
-                height=height,
-                c2w=np.linalg.inv(w2c),
-                name=f"{i:06d}",
-            )
-        )
+        cams.append(cam)
         scales.append(sm.astype(np.float64))
     meta = {"source": [str(path)], "scale_mats": scales, "indices": list(indices or avail)}
     meta["skew_px"] = skew

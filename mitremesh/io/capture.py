@@ -15,7 +15,8 @@ a ``.xml`` file                                            ``mitsuba`` scene
 Masks: NeRF alpha channels; COLMAP ``masks/<image name>[.png]``; DTU ``mask/`` folder or
 ``mask_<i>.png`` files next to the images; Mitsuba see :mod:`mitremesh.render.scene_xml`.
 Every camera must have its image and, for DTU, every image its camera: a mismatch is an
-:class:`InputError` unless ``skip_missing`` drops the cameras that have no image.
+:class:`InputError` unless ``skip_missing`` drops the cameras that have no image. A mask
+that selects no pixel is an :class:`InputError` naming its file.
 
 Split: a NeRF ``transforms_test.json`` or top-level ``"held_out"`` list gives ``test_ids``;
 otherwise every 8th view (index % 8 == 0) is a test view, as in 3DGS.
@@ -316,6 +317,12 @@ def load_capture(
             cam, image, mask, s = square_pixels(cam, image, mask)
             if s != 1.0:
                 row_scale[cam.name] = s
+        if mask is not None and not mask.any():
+            raise InputError(
+                f"{mp or ip}: the mask selects no pixel"
+                + (f" at --downscale {downscale}" if downscale != 1 else "")
+                + "; expected the object to cover part of every view"
+            )
         views.append(View(cam.name, cam, np.ascontiguousarray(image, np.float32), mask))
     if idx.test_ids is not None:
         test = sorted(idx.test_ids)

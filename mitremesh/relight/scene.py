@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import backend
 from ..backend import keys
+from ..errors import FormatError
 from ..io.camera import Camera
 from ..mesh import Mesh
 from ..procedural.sky import sky_envmap
@@ -72,6 +73,28 @@ def envmap_to_world(
     return rot @ base
 
 
+def check_envmap_file(path: Path) -> None:
+    """Decode ``path`` as Mitsuba's ``envmap`` will (cheap, before any expensive work).
+
+    Raises:
+        FormatError: the file is no readable image, is empty, or holds non-finite values.
+    """
+    mi = backend.ensure()
+    try:
+        bitmap = mi.Bitmap(str(path))
+    except RuntimeError as e:
+        cause = " ".join(str(e).split()).replace(f'"{path}": ', "").replace(f"{path}", "")
+        raise FormatError(
+            f"{path}: not a readable environment map ({cause[:160]}); expected an EXR/HDR "
+            "(or PNG/JPG) lat-long image"
+        ) from None
+    data = np.asarray(bitmap)
+    if data.size == 0 or min(data.shape[:2]) < 2:
+        raise FormatError(f"{path}: environment map of size {data.shape[:2]}; expected >= 2x2")
+    if not np.isfinite(data).all():
+        raise FormatError(f"{path}: environment map holds non-finite values (inf/NaN)")
+
+
 @dataclass
 class Envmap:
     """An environment light: a lat-long image file or array, orientation and scale.
@@ -109,6 +132,7 @@ class Envmap:
         path = Path(source)
         if not path.is_file():
             raise FileNotFoundError(2, "environment map not found", str(path))
+        check_envmap_file(path)
         return cls(path, None, to_world, scale, path.stem)
 
     def emitter_dict(self) -> dict:
@@ -190,6 +214,7 @@ class MaterialScene:
 
     def __init__(self, mesh: Mesh, envmap: Envmap, max_depth: int = 4, variant: str | None = None):
         self.mi = backend.ensure(variant)
+        backend.track(self)
         self.mesh = mesh
         self.max_depth = int(max_depth)
         self._mi_mesh = build_mi_mesh(mesh)

@@ -209,6 +209,7 @@ class GaussianRenderer:
     ) -> None:
         g = gaussians if isinstance(gaussians, Gaussians) else load_gaussians(gaussians)
         self.mi = backend.ensure(variant)
+        backend.track(self)
         self.count = g.N
         self._sensors: dict[tuple, object] = {}
         integrator = {

@@ -179,6 +179,7 @@ class MeshScene:
 
     def __init__(self, growth: float = 1.25, variant: str | None = None, bsdf: dict | None = None):
         self.mi = backend.ensure(variant)
+        backend.track(self)
         self.growth = float(growth)
         self.bsdf = bsdf or {
             "type": "diffuse",

@@ -60,14 +60,7 @@ def vertex_visibility(mesh: MeshScene, camera: Camera, eps: float = VISIBILITY_E
     with dr.suspend_grad():
         pos_var = dr.detach(mesh.positions_var)
         pos = pos_var.numpy().reshape(-1, 3)  # (Vc, 3) float32
-    uv, z = camera.project(pos.astype(np.float64))
-    inside = (
-        (z > camera.near)
-        & (uv[:, 0] >= 0)
-        & (uv[:, 0] < camera.width)
-        & (uv[:, 1] >= 0)
-        & (uv[:, 1] < camera.height)
-    )
+    inside = camera.in_view(pos.astype(np.float64))
     inside[n_v:] = False
     with dr.suspend_grad():
         # The camera centre is opaque so that a new camera compiles no new kernel.

@@ -1,0 +1,207 @@
+"""Bad inputs of issue #14 for ``refine``, ``relight``, ``bind`` and ``init`` (test helper).
+
+:func:`build_cases` writes a tiny generated scene and one bad input per case into a folder
+and returns, per case, the command line, the text the one-line error must contain, and the
+output paths that must not exist afterwards (nothing that looks like a finished result).
+``python tests/_bad_cli_inputs.py DIR`` builds the cases and runs each through the console
+entry point, printing a table (the by-hand reproduction of the issue).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class Case:
+    """One bad input: ``argv`` after ``mitremesh``, ``want`` in the error line, and
+    ``absent`` paths that must not exist after the run (no half-written result)."""
+
+    argv: list[str]
+    want: str
+    absent: list[Path] = field(default_factory=list)
+
+    @property
+    def command(self) -> str:
+        return self.argv[0]
+
+
+def make_tiny_scene(root: Path) -> Path:
+    """The ``band`` scene at 6 views of 32x32 pixels in ``root`` (about 2 s)."""
+    from mitremesh.scenegen import SceneConfig, make_scene
+
+    if not (root / "scene.json").is_file():
+        make_scene("band", root, SceneConfig(views=6, resolution=32, spp=1, lit_spp=1))
+    return root
+
+
+def write_dtu(scene: Path, out: Path, zero_view: int | None = None) -> Path:
+    """The NeRF ``scene`` as a DTU/NeuS folder; ``world_mat_<zero_view>`` all zeros."""
+    from mitremesh.io.capture import load_capture
+    from mitremesh.io.images import write_image, write_mask
+
+    cap = load_capture(scene)
+    arrays = {}
+    for i, v in enumerate(cap.views):
+        c = v.camera
+        k = np.array([[c.fx, 0, c.cx - 0.5], [0, c.fy, c.cy - 0.5], [0, 0, 1.0]])
+        wm = np.eye(4)
+        wm[:3, :4] = k @ c.w2c[:3, :4]
+        arrays[f"world_mat_{i}"] = np.zeros((4, 4)) if i == zero_view else wm
+        arrays[f"scale_mat_{i}"] = np.eye(4)
+        write_image(out / "image" / f"{i:06d}.png", v.image)
+        write_mask(out / "mask" / f"{i:03d}.png", v.mask)
+    np.savez(out / "cameras.npz", **arrays)
+    return out
+
+
+def write_empty_masks(scene: Path, out: Path) -> Path:
+    """A copy of the NeRF ``scene`` whose alpha channels (the masks) are all zero."""
+    import shutil
+
+    from mitremesh.io.images import read_raw, write_image
+
+    shutil.copytree(scene, out)
+    for p in sorted((out / "images").glob("*.png")):
+        rgba = read_raw(p).astype(np.float64) / 255.0
+        rgba[..., 3] = 0.0
+        write_image(p, rgba)
+    return out
+
+
+def make_read_only(path: Path) -> None:
+    """Make folder ``path`` unwritable, also for root (immutable flag; chmod otherwise)."""
+    path.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() == 0:
+        subprocess.run(["chattr", "+i", str(path)], check=True)
+    else:
+        path.chmod(stat.S_IRUSR | stat.S_IXUSR)
+
+
+def undo_read_only(path: Path) -> None:
+    """Undo :func:`make_read_only` (so that the folder can be deleted)."""
+    if os.geteuid() == 0:
+        with contextlib.suppress(OSError, subprocess.CalledProcessError):
+            subprocess.run(["chattr", "-i", str(path)], check=True, capture_output=True)
+    path.chmod(stat.S_IRWXU)
+
+
+def _refine(scene: Path, mesh: Path, out: Path, *extra: str) -> list[str]:
+    return ["refine", "--capture", str(scene), "--mesh", str(mesh), "--out", str(out),
+            "--preset", "fast", "--iterations", "1", "--quiet", *extra]  # fmt: skip
+
+
+def _results(out: Path) -> list[Path]:
+    return [out / n for n in ("refined.ply", "stats.json", "config.toml", "checkpoint.npz")]
+
+
+def build_cases(tmp: Path) -> dict[str, Case]:
+    """Write the inputs of every case into ``tmp``; name -> :class:`Case`."""
+    from mitremesh.io.meshes import load_mesh, save_mesh
+    from mitremesh.mesh import Mesh
+    from mitremesh.relight.r3dg import save_r3dg, synthetic_cloud
+    from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere
+
+    scene = make_tiny_scene(tmp / "scene")
+    init = scene / "init.ply"
+    mesh = load_mesh(init)
+    cases: dict[str, Case] = {}
+
+    dtu = write_dtu(scene, tmp / "dtu", zero_view=1)
+    cases["refine_dtu_singular"] = Case(
+        _refine(dtu, init, tmp / "o_dtu"), "world_mat_1", _results(tmp / "o_dtu")
+    )
+    save_mesh(tmp / "far.ply", Mesh(mesh.positions + 1000.0, mesh.faces, dict(mesh.attrs)))
+    cases["refine_mesh_outside_views"] = Case(
+        _refine(scene, tmp / "far.ply", tmp / "o_far"), "far.ply", _results(tmp / "o_far")
+    )
+    empty = write_empty_masks(scene, tmp / "empty_masks")
+    cases["refine_empty_masks"] = Case(
+        _refine(empty, init, tmp / "o_empty"), "mask", _results(tmp / "o_empty")
+    )
+    cases["refine_out_is_capture"] = Case(_refine(scene, init, scene), "--out", _results(scene))
+    cases["refine_out_is_mesh"] = Case(_refine(scene, init, init), "--out", [])
+    for name, n in (("refine_iterations_0", "0"), ("refine_iterations_negative", "-5")):
+        out = tmp / f"o_{name}"
+        argv = _refine(scene, init, out)
+        argv[argv.index("--iterations") + 1] = n
+        cases[name] = Case(argv, "--iterations", [out])
+
+    sphere = bumpy_sphere(1)
+    for k, v in analytic_materials(sphere.positions).items():
+        sphere.set_attr(k, v)
+    save_r3dg(tmp / "r3dg.ply", synthetic_cloud(sphere, count=2 * sphere.V))
+    save_mesh(tmp / "sphere.ply", sphere.with_attrs([]))
+    (tmp / "not_image.exr").write_text("this is not an image\n")
+    (tmp / "empty.hdr").write_bytes(b"")
+    for name, env in (("relight_envmap_not_image", "not_image.exr"),
+                      ("relight_envmap_empty_hdr", "empty.hdr")):  # fmt: skip
+        out = tmp / f"o_{name}"
+        argv = ["relight", "--mesh", str(tmp / "sphere.ply"), "--materials", str(tmp / "r3dg.ply"),
+                "--envmap", str(tmp / env), "--out", str(out), "--views", "1", "--res", "8",
+                "--spp", "1"]  # fmt: skip
+        cases[name] = Case(argv, env, [out])
+
+    (tmp / "plain_file").write_text("a file, not a folder\n")
+    make_read_only(tmp / "read_only")
+    for where, base in (("under_file", tmp / "plain_file"), ("read_only", tmp / "read_only")):
+        cases[f"refine_out_{where}"] = Case(
+            _refine(scene, init, base / "out"), str(base), [base / "out"]
+        )
+        cases[f"bind_out_{where}"] = Case(
+            ["bind", "--mesh", str(init), "--out", str(base / "g.ply")], str(base),
+            [base / "g.ply"],
+        )  # fmt: skip
+        cases[f"init_out_{where}"] = Case(
+            ["init", "--capture", str(scene), "--masks", "--resolution", "16", "--quiet",
+             "--out", str(base / "hull.ply")], str(base), [base / "hull.ply"],
+        )  # fmt: skip
+    return cases
+
+
+def snapshot(folder: Path) -> dict[str, tuple[int, int]]:
+    """(size, mtime_ns) of every file under ``folder`` (to prove inputs are untouched)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            st = p.stat()
+            out[str(p.relative_to(folder))] = (st.st_size, st.st_mtime_ns)
+    return out
+
+
+def run_case(case: Case, timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run ``python -m mitremesh ARGV`` with this checkout on the path."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run(
+        [sys.executable, "-m", "mitremesh", *case.argv],
+        capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT,
+    )  # fmt: skip
+
+
+def main(tmp: Path) -> None:  # pragma: no cover - the by-hand reproduction
+    tmp.mkdir(parents=True, exist_ok=True)
+    cases = build_cases(tmp)
+    try:
+        for name, case in cases.items():
+            r = run_case(case)
+            lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+            first = next((ln for ln in lines if "Error" in ln or "error" in ln), "")
+            left = [str(p.relative_to(tmp)) for p in case.absent if p.exists()]
+            tb = "traceback" if "Traceback" in r.stderr else ""
+            print(f"| {name} | {r.returncode} | {tb} | {first[:150]} | {' '.join(left)} |")
+    finally:
+        undo_read_only(tmp / "read_only")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main(Path(sys.argv[1]))
