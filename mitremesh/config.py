@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from .atomic import write_text_atomic
 from .errors import InputError
@@ -63,7 +64,10 @@ def from_dict(cls: type[T], data: dict, source: str = "config") -> T:
             kwargs[key] = from_dict(sub, value, f"{source}.{key}")
         else:
             kwargs[key] = _coerce(value, hint, f"{source}.{key}")
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None
 
 
 def _dataclass_of(hint: Any) -> type | None:
@@ -76,14 +80,48 @@ def _dataclass_of(hint: Any) -> type | None:
 
 
 def _coerce(value: Any, hint: Any, where: str) -> Any:
-    origin = typing.get_origin(hint)
-    if origin is tuple and isinstance(value, list):
-        return tuple(value)
+    """``value`` checked against (and converted to) type ``hint``; ConfigError names ``where``.
+
+    Handles the hints used by the config dataclasses: bool/int/float/str, ``Literal[...]``
+    (the allowed values are listed in the message), ``tuple[T, ...]`` and fixed-length
+    ``tuple[A, B]`` (length and elements checked) and unions such as ``X | None``.
+    """
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        if value not in args or isinstance(value, bool) != isinstance(args[0], bool):
+            allowed = ", ".join(repr(a) for a in args)
+            raise ConfigError(f"{where}: expected one of {allowed}, got {value!r}")
+        return value
+    if origin is tuple:
+        return _coerce_tuple(value, args, where)
+    if origin in (typing.Union, types.UnionType):
+        arms = [a for a in args if a is not type(None)]
+        errors = []
+        for arm in arms:
+            try:
+                return _coerce(value, arm, where)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: unexpected {value!r}")
     if hint is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if hint in (int, float) and isinstance(value, bool):
+        raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}")
     if hint in (int, float, str, bool) and not isinstance(value, hint):
         raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}")
     return value
+
+
+def _coerce_tuple(value: Any, args: tuple, where: str) -> tuple:
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"{where}: expected a list, got {value!r}")
+    if len(args) == 2 and args[1] is Ellipsis:
+        elems = [args[0]] * len(value)
+    else:
+        elems = list(args)
+        if len(value) != len(elems):
+            raise ConfigError(f"{where}: expected a list of {len(elems)} values, got {len(value)}")
+    return tuple(_coerce(v, t, f"{where}[{i}]") for i, (v, t) in enumerate(zip(value, elems)))
 
 
 def dumps_toml(data: dict) -> str:
@@ -137,7 +175,7 @@ class RenderConfig:
     spp_silhouette: int = 1
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     capacity_growth: float = 1.25
-    normal_space: str = "world"
+    normal_space: Literal["world", "camera"] = "world"
 
 
 @dataclasses.dataclass
@@ -272,6 +310,10 @@ class RefineConfig:
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
 
+    def __post_init__(self) -> None:
+        if isinstance(self.iterations, int) and self.iterations < 1:
+            raise ConfigError(f"iterations: expected >= 1, got {self.iterations}")
+
 
 def preset(name: str) -> RefineConfig:
     """Named presets.
@@ -340,10 +382,10 @@ class InitConfig:
     carve_missing_depth: bool = True
     depth_is_ray_distance: bool = False
     hull_min_views: float = 0.5
-    color: str = "photos"
+    color: Literal["photos", "volume", "none"] = "photos"
     gaussian_spp: int = 4
     gaussian_alpha: float = 0.5
-    gaussian_depth: str = "median"
+    gaussian_depth: Literal["median", "expected"] = "median"
 
 
 @dataclasses.dataclass
@@ -387,17 +429,17 @@ class RelightConfig:
     spp_train: int = 8
     spp_render: int = 64
     max_depth: int = 4
-    loss: str = "l2"
+    loss: Literal["l2", "l1"] = "l2"
     smooth_weight: float = 0.05
     fit_metallic: bool = False
     min_roughness: float = 0.05
     average_from: float = 0.5
-    albedo_solver: str = "jacobi"
+    albedo_solver: Literal["jacobi", "adam"] = "jacobi"
     jacobi_step: float = 1.0
     roughness_lr_scale: float = 0.3
     knn: int = 8
     normal_cos: float = 0.5
-    envmap_convention: str = "r3dg"
+    envmap_convention: Literal["r3dg", "mitsuba"] = "r3dg"
     envmap_rotation: float = 0.0
     photo_srgb: bool = False
     seed: int = 0
@@ -482,12 +524,12 @@ class ChamferConfig:
 
     samples: int = 100_000
     scale: float = 1.0
-    unit: str = "scene"
+    unit: Literal["scene", "m", "cm", "mm", "um", "diag"] = "scene"
     cap: float | None = None
-    cap_mode: str = "clip"
+    cap_mode: Literal["clip", "drop"] = "clip"
     threshold: float | None = None
     squared: bool = False
-    reduction: str = "mean"
+    reduction: Literal["mean", "sum"] = "mean"
     seed: int = 0
 
 

@@ -76,3 +76,42 @@ def test_unavailable_variant_is_a_clear_error(mi):
     with pytest.raises(backend.BackendError, match="unknown Mitsuba variant"):
         backend.ensure("nonsense_variant")
     assert mi.variant() == "llvm_ad_rgb"
+
+
+def test_ensure_without_argument_keeps_the_active_variant():
+    """A process that chose its variant keeps it: ensure() follows neither the default nor
+    $MITREMESH_VARIANT then (here: cuda, which this machine may lack, so a switch would
+    also raise)."""
+    code = (
+        "import os\n"
+        "import mitsuba as mi\n"
+        "from mitremesh import backend\n"
+        "mi.set_variant('llvm_ad_rgb')\n"  # chosen by the process, not by mitremesh
+        "os.environ['MITREMESH_VARIANT'] = 'cuda_ad_rgb'\n"
+        "assert backend.ensure() is mi\n"
+        "print('VARIANT', mi.variant(), backend.active_variant())\n"
+        "mi.load_dict({'type': 'vcolor_projective'})\n"  # plugins registered for it
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MITREMESH_VARIANT"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "VARIANT llvm_ad_rgb llvm_ad_rgb"
+
+
+def test_switching_variant_with_live_objects_is_refused(mi, monkeypatch):
+    import gc
+    import weakref
+
+    from mitremesh.backend import BackendError, variant
+    from mitremesh.render.scene import MeshScene
+
+    monkeypatch.setattr(variant, "_LIVE", weakref.WeakSet())  # only this test's objects
+    scene = MeshScene()  # tracks itself
+    with pytest.raises(BackendError, match="cannot switch the Mitsuba variant from "
+                       "'llvm_ad_rgb' to 'cuda_ad_rgb': 1 object.*MeshScene"):  # fmt: skip
+        variant._check_switch("llvm_ad_rgb", "cuda_ad_rgb")
+    variant._check_switch("llvm_ad_rgb", "llvm_ad_rgb")  # no switch: always fine
+    del scene
+    gc.collect()
+    variant._check_switch("llvm_ad_rgb", "cuda_ad_rgb")  # nothing alive: allowed
+    assert mi.variant() == "llvm_ad_rgb"

@@ -1,0 +1,53 @@
+"""Configuration files are checked when loaded: allowed strings, tuple lengths, types."""
+
+from __future__ import annotations
+
+import pytest
+
+from mitremesh import config
+from mitremesh.config import ConfigError, EvalConfig, InitConfig, RefineConfig, RelightConfig
+
+BAD = [
+    (RefineConfig, '[render]\nnormal_space = "screen"\n',
+     "render.normal_space: expected one of 'world', 'camera', got 'screen'"),
+    (RefineConfig, "edge_limits = [0.1]\n", "edge_limits: expected a list of 2 values, got 1"),
+    (RefineConfig, '[optim]\nbetas = [0.9, "x"]\n', "optim.betas[1]: expected float, got 'x'"),
+    (RefineConfig, "[render]\nbackground = [0, 0]\n", "render.background: expected a list of 3"),
+    (RefineConfig, "iterations = 0\n", "iterations: expected >= 1, got 0"),
+    (RefineConfig, "iterations = true\n", "iterations: expected int, got True"),
+    (RelightConfig, 'loss = "l3"\n', "loss: expected one of 'l2', 'l1', got 'l3'"),
+    (RelightConfig, 'albedo_solver = "lbfgs"\n', "expected one of 'jacobi', 'adam'"),
+    (RelightConfig, 'envmap_convention = "blender"\n', "expected one of 'r3dg', 'mitsuba'"),
+    (InitConfig, 'color = "vol"\n', "color: expected one of 'photos', 'volume', 'none'"),
+    (InitConfig, 'gaussian_depth = "mean"\n', "expected one of 'median', 'expected'"),
+    (InitConfig, "bounds = [0, 0, 0, 1, 1]\n", "bounds: expected a list of 6 values, got 5"),
+    (EvalConfig, '[chamfer]\nunit = "inch"\n',
+     "chamfer.unit: expected one of 'scene', 'm', 'cm', 'mm', 'um', 'diag', got 'inch'"),
+    (EvalConfig, '[chamfer]\ncap_mode = "cut"\n', "expected one of 'clip', 'drop'"),
+    (EvalConfig, '[chamfer]\nreduction = "max"\n', "expected one of 'mean', 'sum'"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("cls, text, want", BAD)
+def test_bad_value_names_file_key_and_allowed_values(tmp_path, cls, text, want):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        config.load(cls, path)
+    msg = str(info.value)
+    assert msg.startswith(str(path)) and want in msg, msg
+
+
+def test_good_values_load_with_their_types(tmp_path):
+    path = tmp_path / "ok.toml"
+    path.write_text(
+        'edge_limits = [0.001, 1]\n[render]\nnormal_space = "camera"\nbackground = [1, 1, 1]\n'
+    )
+    cfg = config.load(RefineConfig, path)
+    assert cfg.edge_limits == (0.001, 1.0) and isinstance(cfg.edge_limits[1], float)
+    assert cfg.render.normal_space == "camera" and cfg.render.background == (1.0, 1.0, 1.0)
+    (tmp_path / "init.toml").write_text("bounds = [0, 0, 0, 1, 1, 1]\n")
+    assert config.load(InitConfig, tmp_path / "init.toml").bounds == (0.0, 0, 0, 1, 1, 1)
+    for name in config.PRESETS:  # every preset survives a save/load round trip
+        config.save(config.preset(name), tmp_path / f"{name}.toml")
+        assert config.load(RefineConfig, tmp_path / f"{name}.toml") == config.preset(name)
