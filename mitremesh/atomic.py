@@ -99,7 +99,7 @@ def check_output_path(
             f"{where}: exists and is a {'file' if folder else 'folder'}; expected "
             f"{'a folder' if folder else 'a file path'}"
         )
-    base = _nearest_existing(out.absolute())
+    base = _nearest_existing(out.absolute() if folder else out.absolute().parent)
     if not base.is_dir():
         raise InputError(f"{where}: {base} is a file, not a folder; expected a folder path")
     _probe_writable(base, where)

@@ -138,3 +138,27 @@ def test_deep_error_naming_an_input_file_is_one_line(cases, monkeypatch, capsys)
     assert code == 2
     assert err == f'mitremesh bind: error: {mesh}: [PLYMesh] "{mesh}": unexpected end of file'
     assert not (tmp / "g2.ply").exists()
+
+
+def test_check_output_path_rules(tmp_path):
+    from mitremesh.atomic import check_output_path
+    from mitremesh.errors import InputError
+
+    (tmp_path / "in.ply").write_text("x")
+    (tmp_path / "old.ply").write_text("x")
+    (tmp_path / "run").mkdir()
+    assert check_output_path(tmp_path / "old.ply", [tmp_path / "in.ply"], folder=False)
+    assert check_output_path(tmp_path / "run", [tmp_path / "in.ply"])  # existing folder
+    assert check_output_path(tmp_path / "new" / "deeper", [])  # created later, not now
+    assert not (tmp_path / "new").exists()
+    for out, inputs, folder, want in [
+        (tmp_path / "in.ply", [tmp_path / "in.ply"], False, "is also an input"),
+        (tmp_path, [tmp_path], True, "is also an input"),
+        (tmp_path / "run", [], False, "exists and is a folder"),
+        (tmp_path / "in.ply" / "x.ply", [], False, "in.ply is a file, not a folder"),
+    ]:
+        with pytest.raises(InputError, match=want):
+            check_output_path(out, inputs, folder=folder)
+    with pytest.raises(InputError, match="writing in.ply there would overwrite the input"):
+        check_output_path(tmp_path, [tmp_path / "in.ply"], files=("in.ply",))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.ply", "old.ply", "run"]

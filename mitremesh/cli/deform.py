@@ -107,11 +107,19 @@ def write_renders(folder: Path, pairs: dict, views: int, res: int) -> list[Path]
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..atomic import check_output_path
     from ..errors import InputError
     from ..gaussians import deform
     from ..io.gaussian_ply import load_gaussians, save_gaussians
     from ..io.meshes import load_mesh, save_mesh
 
+    out_mesh = args.out_mesh or args.mesh.with_name(f"{args.mesh.stem}_deformed.ply")
+    outs = [out_mesh] + ([args.out_gaussians or args.gaussians.with_name(
+        f"{args.gaussians.stem}_deformed.ply")] if args.gaussians else [])  # fmt: skip
+    for o, flag in zip(outs, ("--out-mesh", "--out-gaussians")):
+        check_output_path(o, [args.mesh, args.gaussians], folder=False, flag=flag)
+    if args.renders is not None:
+        check_output_path(args.renders, [args.mesh, args.gaussians], flag="--renders")
     mesh = load_mesh(args.mesh)
     g = load_gaussians(args.gaussians) if args.gaussians else None
     fn = position_map(args, mesh.V)
@@ -121,13 +129,6 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(e, InputError):
             raise
         raise InputError(f"deform: {e}") from None
-    out_mesh = args.out_mesh or args.mesh.with_name(f"{args.mesh.stem}_deformed.ply")
-    inputs = {args.mesh.resolve()} | ({args.gaussians.resolve()} if args.gaussians else set())
-    outs = [out_mesh] + ([args.out_gaussians or args.gaussians.with_name(
-        f"{args.gaussians.stem}_deformed.ply")] if g is not None else [])  # fmt: skip
-    for o in outs:
-        if o.resolve() in inputs:
-            raise InputError(f"output {o} would overwrite an input file")
     save_mesh(out_mesh, moved_mesh)
     print(f"{out_mesh}: deformed mesh ({moved_mesh.V} vertices)")
     if moved_g is not None:

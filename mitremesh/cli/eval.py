@@ -86,6 +86,7 @@ def _scene_meshes(capture_dir: Path) -> dict:
 
 
 def run(args) -> int:
+    from ..atomic import check_output_path
     from ..errors import InputError
     from ..evaluate.harness import evaluate_mesh
     from ..io.capture import load_capture
@@ -94,6 +95,7 @@ def run(args) -> int:
     if (args.dtu is None) != (args.scan is None):
         raise InputError("--dtu DIR and --scan N go together")
     cfg = build_config(args)
+    check_output_path(args.out, [args.capture, args.mesh, args.gt, args.init, args.stats])
     capture = load_capture(args.capture, downscale=args.downscale)
     gt_path, init_path = args.gt, args.init
     if not args.no_scene_meshes and args.capture.is_dir():
