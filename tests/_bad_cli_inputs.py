@@ -193,12 +193,22 @@ def main(tmp: Path) -> None:  # pragma: no cover - the by-hand reproduction
     cases = build_cases(tmp)
     try:
         for name, case in cases.items():
+            before = snapshot(tmp)
             r = run_case(case)
+            after = snapshot(tmp)
             lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
             first = next((ln for ln in lines if "Error" in ln or "error" in ln), "")
-            left = [str(p.relative_to(tmp)) for p in case.absent if p.exists()]
-            tb = "traceback" if "Traceback" in r.stderr else ""
-            print(f"| {name} | {r.returncode} | {tb} | {first[:150]} | {' '.join(left)} |")
+            changed = sorted(
+                k for k in before.keys() | after.keys() if before.get(k) != after.get(k)
+            )
+            tb = "traceback" if "Traceback" in r.stderr else "-"
+            print(f"| {name} | {r.returncode} | {tb} | {len(lines)} | {first[:200]} | "
+                  f"{len(changed)}: {' '.join(changed[:4])} |")  # fmt: skip
+            if not r.returncode:
+                # a run that "succeeded" leaves outputs; remove them so later cases start clean
+                for p in case.absent:
+                    if p.is_file():
+                        p.unlink()
     finally:
         undo_read_only(tmp / "read_only")
 
