@@ -7,6 +7,12 @@ Sections (each optional):
   held-out views (init vs refined), time, vertex count.
 - ``ablation`` (band): full, w/o RGB, w/o GEO, w/o TELC — PSNR, SSIM, Chamfer; and TELC vs
   no TELC colour error within a few pixels of the colour boundaries.
+- ``good_init`` (band, bumpy, cup): the paper's setting, a *good* initial mesh of the quality
+  Gaussian methods give: TSDF fusion (``init --depth``, grid 96 along the longest side) of the
+  GT mesh's depth maps with per-pixel Gaussian noise of 0.4 % of the bounding-box diagonal,
+  colours from the photos; then the default refine. Chamfer, F-score (1 % of the diagonal)
+  and masked held-out PSNR before and after; ``good_init_worst_cd_change`` (max over scenes
+  of refined / initial − 1) and ``good_init_worst_psnr_gain_db`` (min over scenes).
 - ``speed``: N iterations on a ~100k-face initial mesh, 24 views at 256², time split; then
   Mitsuba's own recipe (direct_projective + LargeSteps) for the same wall time on the same
   scene: Chamfer and PSNR of both.
@@ -15,6 +21,7 @@ Usage::
 
     python scripts/bench_refine.py --json out/bench_refine.json            # scenes + ablation
     python scripts/bench_refine.py --sections speed --json out/speed.json
+    python scripts/bench_refine.py --sections good_init --json out/good_init.json
     python scripts/bench_refine.py --quick                                  # < 5 minutes
 """
 
@@ -73,6 +80,7 @@ def run_one(cap, init, gt, cfg, renderer=None) -> dict:
     seconds = time.perf_counter() - t0
     row = evaluate(renderer, cap, res.initial, res.mesh.with_attrs(["color"]), gt)
     row["seconds"] = seconds
+    row["_refined"] = res.mesh.with_attrs(["color"])
     row["seconds_split"] = {k: round(v, 2) for k, v in res.stats["seconds"].items()}
     return row
 
@@ -95,6 +103,15 @@ def boundary_error(cap, renders: dict, radius: int = 3) -> float:
         if sel.any():
             errs.append(np.abs(img - photo)[sel].mean())
     return float(np.mean(errs))
+
+
+def public(obj):
+    """``obj`` without the dict keys that start with ``_`` (meshes, renders), recursively."""
+    if isinstance(obj, dict):
+        return {k: public(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, list):
+        return [public(v) for v in obj]
+    return obj
 
 
 def table(rows: list[dict], cols: list[str], title: str) -> str:
@@ -206,6 +223,85 @@ def section_ablation(args, root) -> tuple[dict, str]:
     return {"rows": rows, "telc": telc}, table(rows, cols, "Ablation (band scene)")
 
 
+GOOD_INIT_NOISE = 0.004  # per-pixel depth noise, fraction of the bounding-box diagonal
+GOOD_INIT_GRID = 96  # TSDF voxels along the longest side of the grid bounds
+
+
+def good_initial_mesh(cap, gt: Mesh, out: Path, seed: int = 0) -> Mesh:
+    """TSDF of the GT depth maps plus noise (a Gaussian-splatting-quality start)."""
+    from mitremesh.config import InitConfig
+    from mitremesh.geometry import bbox_diagonal
+    from mitremesh.init import initial_mesh
+
+    depth_dir = out / f"good_init_depth_{seed}"
+    if not depth_dir.is_dir():
+        rng = np.random.default_rng(seed)
+        sigma = GOOD_INIT_NOISE * bbox_diagonal(gt.positions)
+        renderer = MeshRenderer([v.camera for v in cap.views])
+        renderer.set_mesh(gt.positions, gt.faces, gt.attrs["color"], requires_grad=False)
+        tmp = depth_dir.with_suffix(".tmp")
+        tmp.mkdir(parents=True, exist_ok=True)
+        for i in cap.train_ids:
+            z = renderer.render(i, ("depth", "alpha"), spp=4, seed=i)
+            d = np.where(z["alpha"] > 0.999, z["depth"] / np.maximum(z["alpha"], 1e-6), 0.0)
+            d = np.where(d > 0, d + rng.normal(0.0, sigma, d.shape), 0.0)
+            np.save(tmp / f"{cap.views[i].name}.npy", d.astype(np.float32))
+        tmp.rename(depth_dir)
+    cfg = InitConfig(voxel_size=1.0 / GOOD_INIT_GRID)
+    return initial_mesh(cap, "depth", depth_dir=depth_dir, cfg=cfg)
+
+
+def section_good_init(args, root) -> tuple[dict, str]:
+    rows = []
+    for name in args.scenes:
+        cap, _, gt = scene(name, root, args.views, args.res)
+        init = good_initial_mesh(cap, gt, root / f"{name}_{args.views}v_{args.res}px")
+        cfg = config.preset("synthetic")
+        cfg.iterations = args.iterations
+        r = run_one(cap, init, gt, cfg)
+        r.pop("_renders")
+        diag = float(np.linalg.norm(gt.positions.max(0) - gt.positions.min(0)))
+        f0 = chamfer(init, gt, threshold=0.01 * diag)["fscore"]
+        f1 = chamfer(r.pop("_refined"), gt, threshold=0.01 * diag)["fscore"]
+        r.update(scene=name, fscore_init=f0, fscore_refined=f1)
+        r["cd_change_%"] = 100 * (r["cd_refined"] / r["cd_init"] - 1)
+        r["psnr_gain_db"] = r["psnr_refined"] - r["psnr_init"]
+        rows.append(r)
+        print(
+            f"[good_init] {name}: CD {r['cd_init']:.5f} -> {r['cd_refined']:.5f} "
+            f"({r['cd_change_%']:+.1f} %), F {f0:.3f} -> {f1:.3f}, PSNR {r['psnr_init']:.2f} -> "
+            f"{r['psnr_refined']:.2f}, {r['seconds']:.0f} s",
+            flush=True,
+        )
+    cols = [
+        "scene",
+        "cd_init",
+        "cd_refined",
+        "cd_change_%",
+        "fscore_init",
+        "fscore_refined",
+        "psnr_init",
+        "psnr_refined",
+        "psnr_gain_db",
+        "vertices_init",
+        "vertices",
+        "seconds",
+    ]
+    res = {
+        "rows": rows,
+        "noise_fraction_of_diagonal": GOOD_INIT_NOISE,
+        "tsdf_grid": GOOD_INIT_GRID,
+        "good_init_worst_cd_change": max(r["cd_refined"] / r["cd_init"] - 1 for r in rows),
+        "good_init_worst_psnr_gain_db": min(r["psnr_gain_db"] for r in rows),
+    }
+    title = (
+        f"Good initial mesh (TSDF of GT depth + {100 * GOOD_INIT_NOISE:.1f} % noise, grid "
+        f"{GOOD_INIT_GRID}); worst CD change {100 * res['good_init_worst_cd_change']:+.1f} %, "
+        f"worst PSNR gain {res['good_init_worst_psnr_gain_db']:+.2f} dB"
+    )
+    return res, table(rows, cols, title)
+
+
 def section_speed(args, root) -> tuple[dict, str]:
     import trimesh
 
@@ -265,7 +361,7 @@ def main(argv=None) -> int:
         "--sections",
         nargs="+",
         default=["scenes", "ablation"],
-        choices=["scenes", "ablation", "speed"],
+        choices=["scenes", "ablation", "good_init", "speed"],
     )
     p.add_argument("--scenes", nargs="+", default=["band", "bumpy", "cup"])
     p.add_argument("--views", type=int, default=24)
@@ -283,14 +379,19 @@ def main(argv=None) -> int:
     results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
     text = ""
     for sec in args.sections:
-        fn = {"scenes": section_scenes, "ablation": section_ablation, "speed": section_speed}[sec]
+        fn = {
+            "scenes": section_scenes,
+            "ablation": section_ablation,
+            "good_init": section_good_init,
+            "speed": section_speed,
+        }[sec]
         res, md = fn(args, args.root)
         results[sec] = res
         text += md
     print(text)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=1, default=float))
+        args.json.write_text(json.dumps(public(results), indent=1, default=float))
         print(f"wrote {args.json}")
     return 0
 

@@ -14,6 +14,7 @@ import scipy.sparse as sp
 
 from ..config import OptimConfig
 from ..mesh import Mesh
+from .smoothing import LaplacianSmoother
 
 log = logging.getLogger(__name__)
 
@@ -36,10 +37,19 @@ class AdaptiveOptimizer:
         cfg: optimizer settings.
         step: number of steps already taken (for bias correction and the lr ramp; restored
             from checkpoints).
+        total_steps: steps of the whole run (for the final learning-rate decay).
+        length_unit: the scene's bounding-box diagonal: gradients and the Laplacian term are
+            expressed in a scene scaled to a unit diagonal, so that the same settings give
+            the same run whatever the capture's units.
     """
 
-    def __init__(self, cfg: OptimConfig, step: int = 0, total_steps: int = 0):
+    def __init__(
+        self, cfg: OptimConfig, step: int = 0, total_steps: int = 0, length_unit: float = 1.0
+    ):
+        if not length_unit > 0:
+            raise ValueError(f"AdaptiveOptimizer: length_unit must be > 0, got {length_unit}")
         self.cfg = cfg
+        self.length_unit = float(length_unit)
         self.step_count = int(step)
         self.total_steps = int(total_steps)
         #: gradient rows dropped because they held NaN or infinity (never enter the state)
@@ -79,17 +89,30 @@ class AdaptiveOptimizer:
         ramp = max(self.cfg.lr_ramp, 1)
         return self.cfg.lr * min(1.0, self.step_count / ramp) * self.decay()
 
-    def step_positions(self, mesh: Mesh, grad: np.ndarray, lap: sp.csr_matrix) -> None:
+    def step_positions(
+        self,
+        mesh: Mesh,
+        grad: np.ndarray,
+        lap: sp.csr_matrix,
+        smoother: LaplacianSmoother | None = None,
+    ) -> None:
         """Adaptive step of positions from the loss gradient ``grad`` (V, 3).
 
         ``lap`` is the uniform Laplacian (I - D⁻¹A) of the current topology: the ν-scaled
-        term ``w_lap·ν·(v − mean of 1-ring)`` is added to the gradient.
+        term ``w_lap·ν·(v − mean of 1-ring)`` (lengths in units of ``length_unit``) is added
+        to the gradient. With a ``smoother`` (I + λL)⁻¹, the gradient is smoothed before it
+        enters the moments and the step after the per-vertex normalization (as LargeSteps'
+        reparametrization does), so gradient noise cancels while smooth motion is kept.
         """
         cfg = self.cfg
         b1, b2 = cfg.betas
         t = self.step_count
+        unit = self.length_unit
         m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
-        g = self._finite(grad + cfg.w_lap * nu * (lap @ mesh.positions), "positions")
+        g = grad * unit + cfg.w_lap * nu * (lap @ mesh.positions) / unit  # unit-scene gradient
+        g = self._finite(g, "positions")
+        if smoother is not None:
+            g = smoother.solve(g)
         if t > 1 and cfg.clip > 0:
             lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
             # A component that has had no gradient yet (lim == 0) must not stay frozen.
@@ -100,7 +123,10 @@ class AdaptiveOptimizer:
         m2h = m2 / (1 - b2**t)
         velocity = m1h / (np.sqrt(m2h) + 1e-8)
         nu[:] = np.linalg.norm(velocity, axis=1, keepdims=True)
-        mesh.positions -= self._lr() * mesh.attrs["ref_len"] * velocity
+        step = mesh.attrs["ref_len"] * velocity
+        if smoother is not None:
+            step = smoother.solve(step)
+        mesh.positions -= self._lr() * step
 
     def step_colors(self, mesh: Mesh, grad: np.ndarray) -> None:
         """Adam step of ``mesh.attrs['color']`` from ``grad`` (V, 3), clamped to [0, 1]."""

@@ -26,6 +26,7 @@ from .interrupt import DeferInterrupt
 from .losses import masked_l1, rgb_loss
 from .optimizer import AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
+from .smoothing import LaplacianSmoother
 from .views import density_maps, estimate_colors, render_pseudo_gt, vertex_texture_density
 
 log = logging.getLogger(__name__)
@@ -135,6 +136,7 @@ class _Run:
     state: Mesh | None = None
     opt: AdaptiveOptimizer | None = None
     reg: Regularizer | None = None
+    smoother: LaplacianSmoother | None = None
     stats: dict = field(default_factory=dict)
     done: int = 0
     call_index: int = 0
@@ -228,8 +230,17 @@ def _start(run: _Run, resume: bool) -> None:
         run.stats = {"steps": [], "remesh": [], "vertices": [[0, run.state.V]]}
         if run.use_density:
             _update_density(run)
-    run.opt = AdaptiveOptimizer(cfg.optim, step=run.done, total_steps=cfg.iterations)
-    run.reg = Regularizer(run.state.V, run.state.faces)
+    run.opt = AdaptiveOptimizer(
+        cfg.optim, step=run.done, total_steps=cfg.iterations, length_unit=run.diag
+    )
+    _topology_changed(run)
+
+
+def _topology_changed(run: _Run) -> None:
+    """Rebuild what depends on the faces: regularizer matrices and the step smoother."""
+    state, lam = run.state, run.cfg.optim.smooth_lambda
+    run.reg = Regularizer(state.V, state.faces)
+    run.smoother = LaplacianSmoother(state.V, state.faces, lam) if lam > 0 else None
 
 
 def _update_density(run: _Run) -> None:
@@ -328,7 +339,7 @@ def _commit(run: _Run, d_pos: np.ndarray, d_col: np.ndarray, terms: dict) -> Non
             terms["reg"] = cfg.loss.w_reg * r_val
             d_pos = d_pos + cfg.loss.w_reg * r_grad
         if cfg.optimize_positions:
-            run.opt.step_positions(state, d_pos, run.reg.lap)
+            run.opt.step_positions(state, d_pos, run.reg.lap, run.smoother)
         if cfg.optimize_colors:
             run.opt.step_colors(state, d_col)
     terms["total"] = sum(v for k, v in terms.items() if k != "total")
@@ -347,7 +358,7 @@ def _remesh_phase(run: _Run) -> None:
         run.opt.update_ref_len(run.state, run.lo_lim, run.hi_lim)
         run.state, report = remesh(run.state, cfg.remesh, call_index=run.call_index)
         run.call_index += 1
-        run.reg = Regularizer(run.state.V, run.state.faces)
+        _topology_changed(run)
     run.stats["remesh"].append({"step": done, **report.counts()})
     run.stats["vertices"].append([done, run.state.V])
     if run.use_density and cfg.density_every > 0 and run.call_index % cfg.density_every == 0:

@@ -1,0 +1,86 @@
+"""(I + λL)⁻¹ step smoothing and the scale invariance of a refinement run."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as sla
+import trimesh
+
+from mitremesh.optimize.smoothing import LaplacianSmoother
+
+
+def _sphere(sub: int = 3):
+    s = trimesh.creation.icosphere(subdivisions=sub)
+    return np.asarray(s.vertices), np.asarray(s.faces, np.int64)
+
+
+@pytest.mark.parametrize("lam", [0.0, 1.0, 30.0])
+def test_smoother_solves_the_system_and_keeps_constant_fields(lam):
+    v, f = _sphere()
+    sm = LaplacianSmoother(len(v), f, lam, tol=1e-8, maxiter=500)
+    b = np.random.default_rng(0).normal(size=(len(v), 3))
+    x = sm.solve(b)
+    ref = np.stack([sla.spsolve(sm.matrix.tocsc(), b[:, k]) for k in range(3)], axis=1)
+    np.testing.assert_allclose(x, ref, atol=1e-6 * np.abs(ref).max())
+    const = np.tile([1.0, -2.0, 0.5], (len(v), 1))
+    np.testing.assert_allclose(sm.solve(const), const, rtol=1e-9)
+    if lam > 0:  # high frequencies are damped
+        assert np.linalg.norm(x) < 0.5 * np.linalg.norm(b)
+
+
+def test_smoother_rejects_negative_lambda():
+    v, f = _sphere(1)
+    with pytest.raises(ValueError, match="lam"):
+        LaplacianSmoother(len(v), f, -1.0)
+
+
+def _scaled(cap, mesh, s: float):
+    """The same capture and mesh in world units × s."""
+    from mitremesh.io.capture import Capture, View
+    from mitremesh.mesh import Mesh
+
+    def cam(c):
+        c2w = c.c2w.copy()
+        c2w[:3, 3] *= s
+        return dataclasses.replace(c, c2w=c2w, near=c.near * s, far=c.far * s)
+
+    views = [View(v.name, cam(v.camera), v.image, v.mask) for v in cap.views]
+    out = Capture(views, list(cap.train_ids), list(cap.test_ids), cap.root, dict(cap.meta))
+    return out, Mesh(mesh.positions * s, mesh.faces.copy(), dict(mesh.attrs))
+
+
+@pytest.mark.slow
+def test_refine_is_scale_invariant(mi, tmp_path):
+    """World units × 0.1 and × 10: the same relative Chamfer distance and masked PSNR."""
+    from mitremesh import config
+    from mitremesh.io.capture import load_capture
+    from mitremesh.io.meshes import load_mesh
+    from mitremesh.metrics import chamfer
+    from mitremesh.optimize.refine import refine
+    from mitremesh.optimize.report import render_metrics
+    from mitremesh.render.renderer import MeshRenderer
+    from mitremesh.scenegen import SceneConfig, make_scene
+
+    meta = make_scene("band", tmp_path, SceneConfig(views=16, resolution=48, spp=2))
+    cap0 = load_capture(tmp_path)
+    init0 = load_mesh(tmp_path / meta["init_mesh"])
+    gt0 = load_mesh(tmp_path / meta["gt_mesh"])
+    cfg = config.preset("fast")
+    cfg.iterations = 30
+    cfg.deterministic = True
+    rows = {}
+    for s in (0.1, 1.0, 10.0):
+        cap, init = _scaled(cap0, init0, s)
+        _, gt = _scaled(cap0, gt0, s)
+        renderer = MeshRenderer([v.camera for v in cap.views])
+        res = refine(cap, init, cfg, progress=False, renderer=renderer)
+        m, _ = render_metrics(renderer, cap, res.mesh.with_attrs(["color"]), cap.test_ids)
+        rows[s] = (chamfer(res.mesh, gt)["mean"] / s, m["psnr_masked"])
+    cd1, p1 = rows[1.0]
+    assert cd1 < chamfer(init0, gt0)["mean"], "the run improves the mesh"
+    for s in (0.1, 10.0):
+        assert abs(rows[s][0] / cd1 - 1) < 0.05, rows
+        assert abs(rows[s][1] - p1) < 0.3, rows
