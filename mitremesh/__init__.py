@@ -24,7 +24,7 @@ _API = {
     "SceneConfig": "mitremesh.config:SceneConfig",
     "preset": "mitremesh.config:preset",
     # input / output
-    "load_capture": "mitremesh.io.capture:load_capture",
+    "load_capture": "mitremesh.pipeline:load_capture",
     "load_mesh": "mitremesh.io.meshes:load_mesh",
     "save_mesh": "mitremesh.io.meshes:save_mesh",
     "read_image": "mitremesh.io.images:read_image",

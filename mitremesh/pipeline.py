@@ -1,4 +1,9 @@
-"""End-to-end jobs used by the CLI and by scripts: refine a capture into an output folder.
+"""End-to-end jobs used by the CLI and by scripts: load inputs, refine a capture into a folder.
+
+:func:`load_capture` is the one capture loader: it dispatches a Mitsuba scene ``.xml`` to
+:func:`mitremesh.render.scene_xml.index_scene` and every other layout to
+:func:`mitremesh.io.capture.index_capture`, then reads the pixels with
+:func:`mitremesh.io.capture.read_capture`.
 
 Outputs of :func:`refine_to_folder` (all written atomically, inputs never touched):
 ``refined.ply`` (uchar colours), ``config.toml``, ``stats.json`` (per-step losses, vertex
@@ -9,12 +14,14 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from pathlib import Path
 
 from . import config as config_mod
 from .atomic import write_json_atomic
 from .config import RefineConfig
 from .errors import InputError
+from .io.capture import Capture, check_downscale, detect_format, index_capture, read_capture
 from .io.meshes import save_mesh
 from .mesh import Mesh
 from .metrics import chamfer
@@ -23,6 +30,34 @@ from .optimize.report import before_after_png, loss_plot_png, render_metrics
 from .render.renderer import MeshRenderer
 
 log = logging.getLogger(__name__)
+
+
+def load_capture(
+    path: str | os.PathLike,
+    downscale: float = 1,
+    skip_missing: bool = False,
+    square: bool = True,
+) -> Capture:
+    """Load every view of a capture (layouts and rules: :mod:`mitremesh.io.capture`).
+
+    Args:
+        path: capture folder, a transforms ``.json``, a cameras ``.npz`` or a scene ``.xml``.
+        downscale: divide image sizes by this factor (area averaging; cameras follow).
+        skip_missing: drop cameras without an image file instead of raising.
+        square: make pixels square when ``fx != fy``
+            (:func:`mitremesh.io.capture.square_pixels`).
+
+    Returns:
+        The capture; for a scene XML ``meta["scene_mesh"]`` holds its first mesh (or None).
+    """
+    check_downscale(downscale)
+    if detect_format(path) == "mitsuba":
+        from .render.scene_xml import index_scene
+
+        idx = index_scene(path, skip_missing=skip_missing)
+    else:
+        idx = index_capture(path, skip_missing=skip_missing)
+    return read_capture(idx, downscale=downscale, square=square)
 
 
 def load_inputs(
@@ -39,17 +74,10 @@ def load_inputs(
     The mesh comes from ``mesh``, else from the scene XML, else from the initial-mesh step
     ``init`` (visual hull from masks, TSDF of depth maps or of a 3DGS PLY).
     """
-    from .io.capture import load_capture
     from .io.meshes import load_mesh
 
-    xml_mesh = None
-    if scene is not None:
-        from .render.scene_xml import load_scene
-
-        capture = load_capture(scene, downscale=downscale)
-        xml_mesh = load_scene(scene).mesh
-    else:
-        capture = load_capture(capture, downscale=downscale)
+    capture = load_capture(scene if scene is not None else capture, downscale=downscale)
+    xml_mesh = capture.meta.get("scene_mesh") if scene is not None else None
     if mesh is not None:
         return capture, load_mesh(mesh)
     if init is None and xml_mesh is not None:
@@ -156,7 +184,6 @@ def run_demo(
 ) -> dict:
     """Generate scene ``scene`` into ``out_dir/scene`` (reused when present), refine its
     coarse mesh into ``out_dir/refine`` and return the summary (Chamfer, PSNR, time)."""
-    from .io.capture import load_capture
     from .io.meshes import load_mesh
     from .scenegen import SceneConfig, make_scene
 

@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from mitremesh import config
-from mitremesh.io.capture import load_capture
 from mitremesh.io.meshes import load_mesh
 from mitremesh.mesh import Mesh
 from mitremesh.metrics import chamfer
 from mitremesh.optimize.refine import refine
 from mitremesh.optimize.report import render_metrics
+from mitremesh.pipeline import load_capture
 from mitremesh.render.renderer import MeshRenderer
 from mitremesh.scenegen import SceneConfig, make_scene
 

@@ -48,9 +48,9 @@ from pathlib import Path
 import numpy as np
 
 from mitremesh.config import RelightConfig
-from mitremesh.io.capture import load_capture
 from mitremesh.io.meshes import load_mesh
 from mitremesh.metrics import psnr, ssim
+from mitremesh.pipeline import load_capture
 from mitremesh.relight import (
     Envmap,
     estimate_materials,

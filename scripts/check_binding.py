@@ -54,8 +54,8 @@ def sphere_mesh(subdivisions: int = 4) -> Mesh:
 
 def load_inputs(args) -> tuple[Mesh, list[Camera], str]:
     if args.scene:
-        from mitremesh.io.capture import load_capture
         from mitremesh.io.meshes import load_mesh
+        from mitremesh.pipeline import load_capture
 
         root = Path(args.scene)
         meta = (

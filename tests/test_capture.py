@@ -8,9 +8,10 @@ import pytest
 from mitremesh.errors import InputError
 from mitremesh.io.camera import Camera, look_at, orbit_cameras
 from mitremesh.io.cameras import save_nerf
-from mitremesh.io.capture import default_split, detect_format, index_capture, load_capture
+from mitremesh.io.capture import default_split, detect_format, index_capture
 from mitremesh.io.colmap import save_colmap
 from mitremesh.io.images import write_image, write_mask
+from mitremesh.pipeline import load_capture
 
 
 def _nerf_capture(root, n=10, held_out=None, size=(32, 24)):

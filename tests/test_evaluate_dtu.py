@@ -188,7 +188,7 @@ def test_cull_and_millimetres_on_real_dtu_calibration(shared_data):
     import cv2
     import trimesh
 
-    from mitremesh.io.capture import load_capture
+    from mitremesh.pipeline import load_capture
 
     cap = load_capture(shared_data / "formats" / "dtu_scan65", downscale=4, skip_missing=True)
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)  # the NeuS unit sphere

@@ -32,7 +32,7 @@ def _fake_stats() -> dict:
 
 def test_held_out_views_follow_the_capture_split(scene):
     from mitremesh.evaluate.harness import held_out_views
-    from mitremesh.io.capture import load_capture
+    from mitremesh.pipeline import load_capture
 
     cap = load_capture(scene)
     assert held_out_views(cap) == cap.test_ids == [0, 8]
@@ -43,8 +43,8 @@ def test_held_out_views_follow_the_capture_split(scene):
 
 def test_evaluate_mesh_ranks_gt_above_initial(scene, tmp_path):
     from mitremesh.evaluate.harness import evaluate_mesh
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
 
     cap = load_capture(scene)
     gt, init = load_mesh(scene / "gt.ply"), load_mesh(scene / "init.ply")

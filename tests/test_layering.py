@@ -45,14 +45,39 @@ def _top(path: Path) -> str:
     return rel.parts[0].removesuffix(".py")
 
 
+def _string_import(node: ast.AST) -> str | None:
+    """The module named by ``import_module("...")``/``importlib.import_module``/``__import__``
+    with a constant string (an f-string's constant head counts too), else None."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", None)
+    if name not in ("import_module", "__import__"):
+        return None
+    arg = node.args[0]
+    if isinstance(arg, ast.JoinedStr) and arg.values:
+        arg = arg.values[0]
+    if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+        return arg.value
+    return None
+
+
 def _imports(path: Path) -> list[tuple[str, int]]:
-    """(imported mitremesh top-level module or external root, line) for every import."""
+    """(imported mitremesh top-level module or external root, line) for every import,
+    including string imports (``importlib.import_module("mitremesh.x")``)."""
     tree = ast.parse(path.read_text())
     rel = path.relative_to(PKG)
     depth = len(rel.parts) - 1  # package depth of the file
     out = []
     for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
+        target = _string_import(node)
+        if target is not None:
+            parts = target.split(".")
+            if parts[0] == "mitremesh" and len(parts) > 1 and parts[1]:
+                out.append((parts[1], node.lineno))
+            elif parts[0] != "mitremesh" and parts[0]:
+                out.append((parts[0], node.lineno))
+        elif isinstance(node, ast.Import):
             for a in node.names:
                 parts = a.name.split(".")
                 out.append(
@@ -104,6 +129,23 @@ def test_imports_only_go_down():
             if mod in HEAVY and layer < 5:
                 bad.append(f"{path.relative_to(PKG)}:{line} (layer {layer}) imports {mod}")
     assert not bad, "\n".join(bad)
+
+
+def test_string_imports_are_seen():
+    """A lazy ``import_module("mitremesh.render...")`` is an import like any other."""
+    tree = ast.parse(
+        "import importlib\nfrom importlib import import_module\n"
+        "importlib.import_module('mitremesh.render.scene_xml')\n"
+        "import_module('mitremesh.optimize')\n__import__('mitsuba')\n"
+        "importlib.import_module(f'mitremesh.cli.{x}')\nimport_module(name)\n"
+    )
+    found = [_string_import(n) for n in ast.walk(tree)]
+    assert [f for f in found if f] == [
+        "mitremesh.render.scene_xml",
+        "mitremesh.optimize",
+        "mitsuba",
+        "mitremesh.cli.",
+    ]
 
 
 @pytest.mark.parametrize("module", ["mitremesh"] + [f"mitremesh.{m}" for m in NUMPY_LAYERS])

@@ -25,8 +25,8 @@ def band_scene(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def loaded(band_scene, mi):
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.renderer import MeshRenderer
 
     out, meta = band_scene

@@ -7,10 +7,10 @@ import pytest
 
 from mitremesh.errors import FormatError, InputError
 from mitremesh.io.camera import Camera, look_at
-from mitremesh.io.capture import load_capture
 from mitremesh.io.images import write_image
 from mitremesh.io.meshes import save_mesh
 from mitremesh.mesh import Mesh
+from mitremesh.pipeline import load_capture
 
 
 def sensor_xml(cam: Camera, sid: str | None) -> str:

@@ -163,9 +163,9 @@ def scene_dirs(tmp_path_factory, mi):
 
 @pytest.mark.parametrize("name", ["band", "lit"])
 def test_scene_folder_loads_as_nerf(scene_dirs, name):
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.images import read_raw
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
 
     path, meta = scene_dirs[name]
     tj = json.loads((path / "transforms.json").read_text())
@@ -222,8 +222,8 @@ def test_lit_scene_has_light_and_materials(scene_dirs):
 
 def test_unlit_images_are_the_vertex_colours(scene_dirs):
     """Interior pixels of an unlit render hold GT colours (unshaded)."""
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
 
     path, _ = scene_dirs["band"]
     gt = load_mesh(path / "gt.ply")
@@ -248,9 +248,9 @@ def test_cli_list_and_errors(capsys):
 def test_unlit_images_match_the_mesh_renderer(scene_dirs):
     """The stored photos equal what MeshRenderer shows of the GT mesh (independent code)."""
     from mitremesh.config import RenderConfig
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
     from mitremesh.metrics import psnr
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.renderer import MeshRenderer
 
     path, _ = scene_dirs["band"]

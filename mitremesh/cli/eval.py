@@ -88,8 +88,8 @@ def _scene_meshes(capture_dir: Path) -> dict:
 def run(args) -> int:
     from ..errors import InputError
     from ..evaluate.harness import evaluate_mesh
-    from ..io.capture import load_capture
     from ..io.meshes import load_mesh
+    from ..pipeline import load_capture
 
     if (args.dtu is None) != (args.scan is None):
         raise InputError("--dtu DIR and --scan N go together")

@@ -72,8 +72,8 @@ def run(args) -> int:
     from ..errors import InputError
     from ..init import initial_mesh
     from ..init.initial import choose_method, mesh_summary
-    from ..io.capture import load_capture
     from ..io.meshes import save_mesh
+    from ..pipeline import load_capture
 
     cfg = build_config(args)
     inputs = [p for p in (args.capture, args.gaussians, args.depth) if p is not None]

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("give --capture, --mesh and/or --scene")
     lines: list[str] = []
     if args.capture:
-        from ..io.capture import load_capture
+        from ..pipeline import load_capture
 
         cap = load_capture(args.capture, downscale=args.downscale, skip_missing=args.skip_missing)
         masks = sum(v.mask is not None for v in cap.views)

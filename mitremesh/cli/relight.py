@@ -109,7 +109,7 @@ def run(args) -> int:
 
     capture, meta = None, {}
     if args.capture is not None:
-        from ..io.capture import load_capture
+        from ..pipeline import load_capture
 
         capture = load_capture(args.capture, downscale=args.downscale)
         meta_file = Path(capture.root) / "scene.json"

@@ -1,7 +1,9 @@
 """Captures: calibrated photos (+ masks) of one object, in any supported layout (layer 3).
 
-:func:`load_capture` detects the layout of a folder and returns a :class:`Capture` whose
-views hold image, mask and :class:`~mitremesh.io.camera.Camera`:
+:func:`index_capture` detects the layout of a folder and lists its files as a
+:class:`CaptureIndex`; :func:`read_capture` loads an index into a :class:`Capture` whose
+views hold image, mask and :class:`~mitremesh.io.camera.Camera`. Users call
+:func:`mitremesh.load_capture` (:func:`mitremesh.pipeline.load_capture`), which does both:
 
 =========================================================  ==========================
 folder content                                             format
@@ -9,7 +11,7 @@ folder content                                             format
 ``transforms.json`` or ``transforms_train.json`` (+test)   ``nerf`` (alpha = mask)
 ``sparse/0/cameras.txt`` or ``cameras.txt`` + images.txt   ``colmap`` (``images/``)
 ``cameras*.npz`` (``world_mat_i``/``scale_mat_i``)         ``dtu`` (NeuS layout)
-a ``.xml`` file                                            ``mitsuba`` scene
+a ``.xml`` file                                            ``mitsuba`` scene (see below)
 =========================================================  ==========================
 
 Masks: NeRF alpha channels; COLMAP ``masks/<image name>[.png]``; DTU ``mask/`` folder or
@@ -24,18 +26,16 @@ Pixels are made square on load when ``fx != fy`` (DTU): the rows are resampled a
 principal point so that ``fy == fx`` (Mitsuba's sensor has square pixels), and the camera
 is updated to match; ``meta["row_scale"]`` records the factor per view.
 
-Mitsuba scenes are read by the render layer, which needs Mitsuba: for an ``.xml`` path this
-module imports :mod:`mitremesh.render.scene_xml`, which registers its indexer here (the one
-deliberate late binding upward; nothing is imported for the other formats).
+Mitsuba scenes are read by the render layer, which needs Mitsuba: this module only
+recognizes a ``.xml`` path; :func:`mitremesh.render.scene_xml.index_scene` builds its
+:class:`CaptureIndex`, and :func:`mitremesh.pipeline.load_capture` dispatches to it.
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
 import os
 import re
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -50,7 +50,6 @@ from .images import IMAGE_SUFFIXES, image_size, read_image, read_mask, resample_
 log = logging.getLogger(__name__)
 
 FORMATS = ("nerf", "colmap", "dtu", "mitsuba")
-_INDEXERS: dict[str, Callable[..., CaptureIndex]] = {}
 
 
 @dataclass
@@ -88,7 +87,7 @@ class Capture:
 
 @dataclass
 class CaptureIndex:
-    """The files of a capture, checked but not loaded (what :func:`load_capture` reads)."""
+    """The files of a capture, checked but not loaded (what :func:`read_capture` reads)."""
 
     format: str
     root: Path
@@ -97,11 +96,6 @@ class CaptureIndex:
     mask_paths: list[Path | None]
     test_ids: list[int] | None = None
     meta: dict = field(default_factory=dict)
-
-
-def register_indexer(fmt: str, fn: Callable[..., CaptureIndex]) -> None:
-    """Register ``fn(path, skip_missing) -> CaptureIndex`` for a format (used by scene_xml)."""
-    _INDEXERS[fmt] = fn
 
 
 def detect_format(path: str | os.PathLike) -> str:
@@ -242,15 +236,24 @@ def _index_dtu(path: Path, skip_missing: bool) -> CaptureIndex:
 
 
 def index_capture(path: str | os.PathLike, skip_missing: bool = False) -> CaptureIndex:
-    """Detect the format of ``path`` and list its cameras, images and masks (no pixels)."""
+    """Detect the format of ``path`` and list its cameras, images and masks (no pixels).
+
+    A Mitsuba scene ``.xml`` is indexed by :func:`mitremesh.render.scene_xml.index_scene`
+    (it needs Mitsuba); :func:`mitremesh.load_capture` dispatches there.
+    """
     path = Path(path)
     fmt = detect_format(path)
-    if fmt == "mitsuba" and fmt not in _INDEXERS:
-        importlib.import_module("mitremesh.render.scene_xml")  # registers the indexer
-    fn = {"nerf": _index_nerf, "colmap": _index_colmap, "dtu": _index_dtu}.get(fmt) or _INDEXERS[
-        fmt
-    ]
-    idx = fn(path, skip_missing)
+    fn = {"nerf": _index_nerf, "colmap": _index_colmap, "dtu": _index_dtu}.get(fmt)
+    if fn is None:
+        raise InputError(
+            f"{path}: a {fmt} scene is indexed by mitremesh.render.scene_xml.index_scene; "
+            "load it with mitremesh.load_capture"
+        )
+    return with_format(fn(path, skip_missing), fmt)
+
+
+def with_format(idx: CaptureIndex, fmt: str) -> CaptureIndex:
+    """``idx`` with ``meta["format"] = fmt`` (every indexer's result carries its format)."""
     idx.meta = {**idx.meta, "format": fmt}
     return idx
 
@@ -278,23 +281,21 @@ def square_pixels(cam: Camera, image: np.ndarray, mask: np.ndarray | None, tol: 
     return replace(cam, fy=cam.fx), image, mask, scale
 
 
-def load_capture(
-    path: str | os.PathLike,
-    downscale: float = 1,
-    skip_missing: bool = False,
-    square: bool = True,
-) -> Capture:
-    """Load every view of a capture (see the module doc for layouts and rules).
-
-    Args:
-        path: capture folder, a transforms ``.json``, a cameras ``.npz`` or a scene ``.xml``.
-        downscale: divide image sizes by this factor (area averaging; cameras follow).
-        skip_missing: drop cameras without an image file instead of raising.
-        square: make pixels square when ``fx != fy`` (see :func:`square_pixels`).
-    """
+def check_downscale(downscale) -> None:
+    """Raise :class:`InputError` unless ``downscale`` is a number >= 1."""
     if not (isinstance(downscale, int | float) and downscale >= 1):
         raise InputError(f"downscale must be a number >= 1, got {downscale!r}")
-    idx = index_capture(path, skip_missing=skip_missing)
+
+
+def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -> Capture:
+    """Load every view of an indexed capture (see the module doc for layouts and rules).
+
+    Args:
+        idx: the capture's files (:func:`index_capture`, or ``scene_xml.index_scene``).
+        downscale: divide image sizes by this factor (area averaging; cameras follow).
+        square: make pixels square when ``fx != fy`` (see :func:`square_pixels`).
+    """
+    check_downscale(downscale)
     views, row_scale = [], {}
     for cam, ip, mp in zip(idx.cameras, idx.image_paths, idx.mask_paths):
         if image_size(ip) != (cam.width, cam.height):

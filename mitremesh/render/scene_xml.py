@@ -18,7 +18,7 @@ Other sensor types are skipped with a warning.
 (``<sensor id="view_003">`` <-> ``images/view_003.png``/``.jpg``/``.exr``) or, when a
 sensor has no id or no such file, by sorted file order (then the image count must equal
 the sensor count). Masks likewise from ``<xml folder>/masks/``, else the images' alpha.
-This is what :func:`mitremesh.io.capture.load_capture` uses for a ``.xml`` path.
+This is what :func:`mitremesh.load_capture` uses for a ``.xml`` path (:func:`index_scene`).
 """
 
 from __future__ import annotations
@@ -174,8 +174,13 @@ def load_scene(path: str | os.PathLike, **params) -> SceneInput:
     return SceneInput(cams, mesh, images, masks, meta)
 
 
-def index_scene(path: Path, skip_missing: bool = False) -> capmod.CaptureIndex:
-    """The capture indexer for ``.xml`` paths (registered in :mod:`mitremesh.io.capture`)."""
+def index_scene(path: str | os.PathLike, skip_missing: bool = False) -> capmod.CaptureIndex:
+    """The :class:`~mitremesh.io.capture.CaptureIndex` of a scene ``.xml`` (read once).
+
+    ``meta["scene_mesh"]`` holds the scene's first mesh (or None), so that a caller that
+    wants the mesh too need not load the XML again.
+    """
+    path = Path(path)
     sc = load_scene(path)
     folder = path.parent / "images"
     if not folder.is_dir():
@@ -186,7 +191,4 @@ def index_scene(path: Path, skip_missing: bool = False) -> capmod.CaptureIndex:
     ]
     meta = {**sc.meta, "scene_mesh": sc.mesh}
     idx = capmod.CaptureIndex("mitsuba", path.parent, sc.cameras, paths, sc.mask_paths, None, meta)
-    return capmod.drop_missing(idx, str(path), skip_missing)
-
-
-capmod.register_indexer("mitsuba", index_scene)
+    return capmod.with_format(capmod.drop_missing(idx, str(path), skip_missing), "mitsuba")
