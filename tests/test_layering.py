@@ -166,3 +166,25 @@ def test_numpy_layers_do_not_load_mitsuba(module):
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, f"importing {module} loaded {r.stdout.strip()}\n{r.stderr}"
+
+
+#: functions allowed over MAX_FUNCTION_LINES: the two lazy Mitsuba plugin factories (a
+#: class body that needs Mitsuba imported first) and, until its split lands, ``_refine``.
+LONG_FUNCTIONS = {
+    "render/integrator.py:_define_class",
+    "render/gaussians.py:_volprim_depth_class",
+    "optimize/refine.py:_refine",
+}
+MAX_FUNCTION_LINES = 100
+
+
+def test_functions_are_short():
+    long = []
+    for path in PKG.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                where = f"{path.relative_to(PKG).as_posix()}:{node.name}"
+                if n > MAX_FUNCTION_LINES and where not in LONG_FUNCTIONS:
+                    long.append(f"{where} ({n} lines)")
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines: " + ", ".join(long)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 NAME = "relight"
@@ -80,15 +81,35 @@ def _orbit(mesh, count: int, res: int, up: str):
     return cams
 
 
-def run(args) -> int:
-    import numpy as np
+@dataclass
+class _Job:
+    """What ``run`` gathers from the arguments before relighting.
 
-    from ..atomic import write_text_atomic
+    Attributes:
+        cfg: RelightConfig with the command-line overrides applied.
+        mesh: the mesh to relight.
+        cloud: material cloud (R3DG or bound Gaussians), or None.
+        capture: the photos, or None.
+        meta: the capture's ``scene.json`` (empty when there is none).
+        base: (4, 4) env-map ``to_world`` from ``scene.json``, or None (use the convention).
+    """
+
+    cfg: object
+    mesh: object
+    cloud: object = None
+    capture: object = None
+    meta: dict = field(default_factory=dict)
+    base: object = None
+
+    def envmap(self, source: str):
+        from ..relight import Envmap
+
+        c = self.cfg
+        return Envmap.load(source, c.envmap_convention, c.envmap_rotation, base=self.base)
+
+
+def _config(args):
     from ..config import RelightConfig, load
-    from ..errors import InputError
-    from ..io.meshes import load_mesh, save_mesh
-    from ..relight import Envmap, load_materials, relight
-    from ..relight.pipeline import save_relit
 
     cfg = load(RelightConfig, args.config) if args.config else RelightConfig()
     for name in ("iterations", "estimate_iterations"):
@@ -100,86 +121,114 @@ def run(args) -> int:
         cfg.envmap_rotation = args.rotation
     if args.srgb:
         cfg.photo_srgb = True
-    mesh = load_mesh(args.mesh)
-    cloud = None
-    if args.materials is not None:
-        cloud = load_materials(args.materials, "r3dg")
-    elif args.gaussians is not None:
-        cloud = load_materials(args.gaussians, "gaussians")
+    if args.convention is not None:
+        cfg.envmap_convention = args.convention
+    return cfg
 
-    capture, meta = None, {}
+
+def _load_job(args) -> _Job:
+    import numpy as np
+
+    from ..errors import InputError
+    from ..io.meshes import load_mesh
+    from ..relight import load_materials
+
+    job = _Job(_config(args), load_mesh(args.mesh))
+    if args.materials is not None:
+        job.cloud = load_materials(args.materials, "r3dg")
+    elif args.gaussians is not None:
+        job.cloud = load_materials(args.gaussians, "gaussians")
     if args.capture is not None:
         from ..pipeline import load_capture
 
-        capture = load_capture(args.capture, downscale=args.downscale)
-        meta_file = Path(capture.root) / "scene.json"
+        job.capture = load_capture(args.capture, downscale=args.downscale)
+        meta_file = Path(job.capture.root) / "scene.json"
         if meta_file.is_file():
-            meta = json.loads(meta_file.read_text())
-    base = None
-    if args.convention is not None:
-        cfg.envmap_convention = args.convention
-    elif "envmap_to_world" in meta:
-        base = np.asarray(meta["envmap_to_world"], dtype=np.float64)
-
-    def env(source: str) -> Envmap:
-        return Envmap.load(source, cfg.envmap_convention, cfg.envmap_rotation, base=base)
-
-    views = train_env = None
-    if capture is not None:
-        views = capture.train_views
-        source = args.train_envmap or (
-            str(Path(capture.root) / meta["envmap"]) if "envmap" in meta else None
-        )
-        if source is None:
-            raise InputError(
-                f"{args.capture}: no training light: pass --train-envmap (the capture's "
-                "scene.json has no 'envmap')"
-            )
-        train_env = env(source)
-    if cloud is None and capture is None:
+            job.meta = json.loads(meta_file.read_text())
+    if args.convention is None and "envmap_to_world" in job.meta:
+        job.base = np.asarray(job.meta["envmap_to_world"], dtype=np.float64)
+    if job.cloud is None and job.capture is None:
         raise InputError("give --materials, --gaussians, or --capture to estimate materials")
+    return job
 
+
+def _train_envmap(job: _Job, args):
+    """The light of the photos (None without a capture)."""
+    from ..errors import InputError
+
+    if job.capture is None:
+        return None
+    source = args.train_envmap or (
+        str(Path(job.capture.root) / job.meta["envmap"]) if "envmap" in job.meta else None
+    )
+    if source is None:
+        raise InputError(
+            f"{args.capture}: no training light: pass --train-envmap (the capture's "
+            "scene.json has no 'envmap')"
+        )
+    return job.envmap(source)
+
+
+def _cameras(job: _Job, args) -> list:
+    """Capture test/train cameras, or an orbit (see ``--views``)."""
+    from ..errors import InputError
+
+    capture = job.capture
     if args.views in ("test", "train") or (args.views == "auto" and capture is not None):
         if capture is None:
             raise InputError(f"--views {args.views} needs --capture")
         ids = capture.train_ids if args.views == "train" else capture.test_ids
-        cameras = [capture.views[i].camera for i in ids] or capture.cameras
-    else:
-        try:
-            count = 8 if args.views == "auto" else int(args.views)
-        except ValueError:
-            raise InputError(
-                f"--views must be test, train, auto or a number, got {args.views!r}"
-            ) from None
-        up = "z" if (base is None and cfg.envmap_convention == "r3dg") else "y"
-        cameras = _orbit(mesh, count, args.res, up)
+        return [capture.views[i].camera for i in ids] or capture.cameras
+    try:
+        count = 8 if args.views == "auto" else int(args.views)
+    except ValueError:
+        raise InputError(
+            f"--views must be test, train, auto or a number, got {args.views!r}"
+        ) from None
+    up = "z" if (job.base is None and job.cfg.envmap_convention == "r3dg") else "y"
+    return _orbit(job.mesh, count, args.res, up)
 
-    envmaps = [env(e) for e in args.envmap]
-    out = Path(args.out)
-    result = relight(
-        mesh,
-        envmaps,
-        cameras,
-        cloud=cloud,
-        views=views,
-        train_envmap=train_env,
-        cfg=cfg,
-        export_dir=None if args.no_export else out / "scene",
-    )
-    save_mesh(out / "materials.ply", result.mesh)
-    pngs = save_relit(out / "relit", result.images, cameras)
-    summary = {
+
+def _summary(args, job: _Job, result, envmaps, cameras) -> dict:
+    fit = result.fit
+    return {
         "mesh": str(args.mesh),
         "vertices": result.mesh.V,
-        "material_source": cloud.source if cloud is not None else "estimated from photos",
+        "material_source": job.cloud.source if job.cloud is not None else "estimated from photos",
         "transfer": vars(result.transfer) if result.transfer else None,
-        "fit_iterations": result.fit.iterations if result.fit else 0,
-        "fit_final_loss": result.fit.losses[-1] if result.fit and result.fit.losses else None,
+        "fit_iterations": fit.iterations if fit else 0,
+        "fit_final_loss": fit.losses[-1] if fit and fit.losses else None,
         "envmaps": [e.name for e in envmaps],
         "views": len(cameras),
         "scene_xml": str(result.scene_xml) if result.scene_xml else None,
         "seconds": {k: round(v, 2) for k, v in result.seconds.items()},
     }
+
+
+def run(args) -> int:
+    from ..atomic import write_text_atomic
+    from ..io.meshes import save_mesh
+    from ..relight import relight
+    from ..relight.pipeline import save_relit
+
+    job = _load_job(args)
+    train_env = _train_envmap(job, args)
+    cameras = _cameras(job, args)
+    envmaps = [job.envmap(e) for e in args.envmap]
+    out = Path(args.out)
+    result = relight(
+        job.mesh,
+        envmaps,
+        cameras,
+        cloud=job.cloud,
+        views=job.capture.train_views if job.capture is not None else None,
+        train_envmap=train_env,
+        cfg=job.cfg,
+        export_dir=None if args.no_export else out / "scene",
+    )
+    save_mesh(out / "materials.ply", result.mesh)
+    pngs = save_relit(out / "relit", result.images, cameras)
+    summary = _summary(args, job, result, envmaps, cameras)
     write_text_atomic(out / "relight.json", json.dumps(summary, indent=1))
     print(json.dumps(summary, indent=1))
     print(f"wrote {out}/materials.ply, {len(pngs)} relit images in {out}/relit/")

@@ -123,6 +123,208 @@ def _ranges(cfg: RelightConfig) -> dict[str, tuple[float, float]]:
     return {"base_color": (0.0, 1.0), "roughness": (cfg.min_roughness, 1.0), "metallic": (0.0, 1.0)}
 
 
+def _smooth_grad(fit: _Fit, x: np.ndarray) -> np.ndarray:
+    """(V, k) gradient of ``w · mean ‖L x‖²`` (uniform Laplacian L) at ``x`` (V, k)."""
+    return (2.0 * fit.cfg.smooth_weight / fit.n_v) * (fit.lap_t @ (fit.lap @ x))
+
+
+@dataclass
+class _Fit:
+    """State of one material fit (see :func:`fit_materials`).
+
+    Attributes:
+        cfg: the settings.
+        scene: the MaterialScene being optimized.
+        views: the photos' views.
+        targets: per view (photo TensorXf (H,W,3), weight TensorXf (H,W,1), weight sum).
+        integrator: the ``prb`` integrator.
+        opt: ``mi.ad.Adam`` over the ``adam_names`` attribute buffers.
+        adam_names: materials that take Adam steps.
+        jacobi: base colour takes Gauss-Newton steps on ``albedo``.
+        lap, lap_t: (V, V) uniform Laplacian and its transpose (CSR).
+        albedo: (V, 3) float64 Gauss-Newton iterate.
+        albedo_var: the differentiable albedo buffer of the current iteration, or None.
+        view_hess: per view (V, 3) Gauss-Newton curvature, None for an empty view.
+        hess_full: (V, 3) curvature over all views plus smoothness and damping.
+        avg, n_avg: running sums of the averaged iterates and their count.
+    """
+
+    cfg: RelightConfig
+    scene: MaterialScene
+    views: Sequence
+    targets: list
+    integrator: object
+    opt: object
+    adam_names: list[str]
+    jacobi: bool
+    lap: object
+    lap_t: object
+    albedo: np.ndarray
+    albedo_var: object = None
+    view_hess: list = field(default_factory=list)
+    hess_full: np.ndarray | None = None
+    avg: dict[str, np.ndarray] = field(default_factory=dict)
+    n_avg: int = 0
+
+    @property
+    def n_v(self) -> int:
+        return self.scene.mesh.V
+
+    def render(self, vi: int, seed: int, spp: int):
+        """Render view ``vi`` differentiably (a fresh albedo buffer when there is none)."""
+        import drjit as dr
+
+        scene, mi = self.scene, self.scene.mi
+        if self.jacobi and self.albedo_var is None:
+            self.albedo_var = mi.Float(self.albedo.astype(np.float32).ravel())
+            dr.enable_grad(self.albedo_var)
+            scene.params[scene.key("base_color")] = self.albedo_var
+        scene.params.update(self.opt)
+        return mi.render(
+            scene.scene,
+            scene.params,
+            sensor=scene.sensor(self.views[vi].camera, spp),
+            integrator=self.integrator,
+            seed=seed,
+            spp=spp,
+        )
+
+
+def _check_fit_config(cfg: RelightConfig) -> None:
+    if cfg.loss not in ("l1", "l2"):
+        raise ValueError(f"RelightConfig.loss must be 'l1' or 'l2', got {cfg.loss!r}")
+    if cfg.albedo_solver not in ("jacobi", "adam"):
+        raise ValueError(
+            f"RelightConfig.albedo_solver must be 'jacobi' or 'adam', got {cfg.albedo_solver!r}"
+        )
+
+
+def _setup_fit(work: Mesh, views: Sequence, envmap: Envmap, cfg: RelightConfig, variant) -> _Fit:
+    """The scene, photo targets, Laplacian and optimizer of a fit of ``work``'s materials."""
+    scene = MaterialScene(work, envmap, cfg.max_depth, variant)
+    mi = scene.mi
+    targets = [
+        (mi.TensorXf(img), mi.TensorXf(w), float(w.sum()))
+        for img, w in _photo_targets(work, views, cfg.photo_srgb)
+    ]
+    lap = uniform_laplacian(work.V, work.faces)
+    jacobi = cfg.albedo_solver == "jacobi" and cfg.loss == "l2"
+    names = ["base_color", "roughness"] + (["metallic"] if cfg.fit_metallic else [])
+    adam_names = [n for n in names if not (jacobi and n == "base_color")]
+    opt = mi.ad.Adam(lr=cfg.lr)
+    for name in adam_names:
+        opt[scene.key(name)] = scene.params[scene.key(name)]
+    albedo = work.attrs["base_color"].astype(np.float64)
+    fit = _Fit(cfg, scene, views, targets, scene.integrator("prb"), opt, adam_names, jacobi,
+               lap, lap.T.tocsr(), albedo, view_hess=[None] * len(views))  # fmt: skip
+    if jacobi:
+        _albedo_curvature(fit)
+    return fit
+
+
+def _albedo_curvature(fit: _Fit) -> None:
+    """Diagonal Gauss-Newton scale of the (nearly linear) albedo problem, per view.
+
+    ``2 sum_x w I(x) dI/da_i / a_i`` (a row-sum majorizer of the diagonal), from one
+    backward pass with the image itself as the adjoint.
+    """
+    import drjit as dr
+
+    cfg, n_v = fit.cfg, fit.n_v
+    hess_full = np.zeros((n_v, 3))
+    for vi, (_, w, count) in enumerate(fit.targets):
+        if count == 0:
+            continue
+        fit.albedo_var = None
+        img = fit.render(vi, 7_000_003 + vi, cfg.spp_train)
+        dr.backward(dr.sum(img * dr.detach(img) * w, axis=None))
+        q = np.asarray(dr.grad(fit.albedo_var), dtype=np.float64).reshape(n_v, 3)
+        h = 2.0 * np.maximum(q, 0.0) / np.maximum(fit.albedo, 0.02) / (3.0 * count)
+        fit.view_hess[vi] = h.astype(np.float32)
+        hess_full += h / len(fit.views)
+    fit.albedo_var = None
+    for name in fit.adam_names:  # the passes above must not leak into the first step
+        dr.clear_grad(fit.opt[fit.scene.key(name)])
+    reg_diag = np.asarray(fit.lap.multiply(fit.lap).sum(axis=0)).ravel()[:, None]  # diag(LᵀL)
+    hess_full += (2.0 * cfg.smooth_weight / n_v) * reg_diag
+    hess_full += 1e-6 * float(hess_full.mean()) + 1e-12
+    fit.hess_full = hess_full
+
+
+def _image_loss(fit: _Fit, batch: np.ndarray, it: int) -> float:
+    """Render the views of ``batch``, back-propagate the masked image loss; its sum."""
+    import drjit as dr
+
+    cfg, per_iter = fit.cfg, len(batch)
+    loss_sum = 0.0
+    for n, vi in enumerate(batch):
+        ref, w, count = fit.targets[vi]
+        if count == 0:
+            continue
+        img = fit.render(vi, it * 1009 + n, cfg.spp_train)
+        diff = (dr.minimum(img, 1.0) - ref) * w
+        err = dr.abs(diff) if cfg.loss == "l1" else dr.square(diff)
+        loss = dr.sum(err, axis=None) / (3.0 * count * per_iter)
+        dr.backward(loss)
+        loss_sum += float(loss.array[0])  # sync
+    return loss_sum
+
+
+def _jacobi_step(fit: _Fit, batch: np.ndarray, lr: float) -> None:
+    """Gauss-Newton step of ``fit.albedo``: the batch's curvature plus the full one as
+    damping, so that a vertex seen in few views is not over-stepped and one unseen in this
+    batch barely moves."""
+    import drjit as dr
+
+    cfg = fit.cfg
+    g = np.asarray(dr.grad(fit.albedo_var), dtype=np.float64).reshape(fit.n_v, 3)
+    g += _smooth_grad(fit, fit.albedo)
+    batch_hess = sum(fit.view_hess[v] for v in batch if fit.view_hess[v] is not None)
+    hess = fit.hess_full + batch_hess / len(batch)
+    step = cfg.jacobi_step * (lr / cfg.lr if cfg.lr > 0 else 1.0)
+    fit.albedo = np.clip(fit.albedo - step * g / hess, *_ranges(cfg)["base_color"])
+
+
+def _adam_step(fit: _Fit, lr: float) -> None:
+    """Adam step of the ``adam_names`` buffers (with the smoothness gradient), clamped."""
+    import drjit as dr
+
+    cfg, scene, opt, mi = fit.cfg, fit.scene, fit.opt, fit.scene.mi
+    opt.set_learning_rate(lr)
+    for name in fit.adam_names:
+        if name != "base_color":
+            opt.set_learning_rate({scene.key(name): lr * cfg.roughness_lr_scale})
+    for name in fit.adam_names:
+        key, k = scene.key(name), MI_ATTRS[name][1]
+        x = np.asarray(opt[key], dtype=np.float64).reshape(fit.n_v, k)
+        g = np.asarray(dr.grad(opt[key]), dtype=np.float64).reshape(fit.n_v, k)
+        if cfg.smooth_weight > 0:
+            g += _smooth_grad(fit, x)
+        dr.set_grad(opt[key], mi.Float(g.astype(np.float32).ravel()))
+    if fit.adam_names:
+        opt.step()
+    ranges = _ranges(cfg)
+    for name in fit.adam_names:
+        key = scene.key(name)
+        opt[key] = dr.clip(opt[key], *ranges[name])
+
+
+def _commit_iterate(fit: _Fit, average: bool) -> None:
+    """Write the new albedo into the scene; add the iterate to the running average."""
+    scene = fit.scene
+    if fit.jacobi:
+        fit.albedo_var = None
+        scene.params[scene.key("base_color")] = scene.mi.Float(
+            fit.albedo.astype(np.float32).ravel()
+        )
+    scene.params.update(fit.opt)
+    if average:  # iterate averaging: the mean of the last iterates has less noise
+        for name in MI_ATTRS:
+            value = np.asarray(scene.params[scene.key(name)], dtype=np.float64)
+            fit.avg[name] = fit.avg.get(name, 0.0) + value
+        fit.n_avg += 1
+
+
 def fit_materials(
     mesh: Mesh,
     views: Sequence,
@@ -144,151 +346,38 @@ def fit_materials(
     Returns:
         (mesh copy with fitted material attributes, report).
     """
-    import drjit as dr
-
     cfg = cfg or RelightConfig()
     n_iter = cfg.iterations if iterations is None else int(iterations)
     _check_views(views, "fit_materials")
-    if cfg.loss not in ("l1", "l2"):
-        raise ValueError(f"RelightConfig.loss must be 'l1' or 'l2', got {cfg.loss!r}")
-    init = material_arrays(mesh)
+    _check_fit_config(cfg)
     work = mesh.copy()
-    for name, v in init.items():
+    for name, v in material_arrays(mesh).items():
         work.set_attr(name, v)
-    names = ["base_color", "roughness"] + (["metallic"] if cfg.fit_metallic else [])
     report = FitReport()
     if n_iter <= 0:
         return work, report
-
-    scene = MaterialScene(work, envmap, cfg.max_depth, variant)
-    mi = scene.mi
-    targets = [
-        (mi.TensorXf(img), mi.TensorXf(w), float(w.sum()))
-        for img, w in _photo_targets(work, views, cfg.photo_srgb)
-    ]
-    lap = uniform_laplacian(mesh.V, mesh.faces)
-    lap_t = lap.T.tocsr()
-    reg_diag = np.asarray(lap.multiply(lap).sum(axis=0)).ravel()[:, None]  # diag(LᵀL), (V, 1)
-    ranges = _ranges(cfg)
-    integrator = scene.integrator("prb")
-    jacobi = cfg.albedo_solver == "jacobi" and cfg.loss == "l2"
-    if cfg.albedo_solver not in ("jacobi", "adam"):
-        raise ValueError(
-            f"RelightConfig.albedo_solver must be 'jacobi' or 'adam', got {cfg.albedo_solver!r}"
-        )
-    adam_names = [n for n in names if not (jacobi and n == "base_color")]
-    bc_key = scene.key("base_color")
-    opt = mi.ad.Adam(lr=cfg.lr)
-    for name in adam_names:
-        opt[scene.key(name)] = scene.params[scene.key(name)]
-    albedo = init["base_color"].astype(np.float64)  # (V, 3), the Jacobi iterate
-
-    albedo_var = [None]  # the differentiable albedo buffer of the current iteration
-
-    def render(vi: int, seed: int, spp: int):
-        if jacobi and albedo_var[0] is None:
-            albedo_var[0] = mi.Float(albedo.astype(np.float32).ravel())
-            dr.enable_grad(albedo_var[0])
-            scene.params[bc_key] = albedo_var[0]
-        scene.params.update(opt)
-        img = mi.render(
-            scene.scene,
-            scene.params,
-            sensor=scene.sensor(views[vi].camera, spp),
-            integrator=integrator,
-            seed=seed,
-            spp=spp,
-        )
-        return img
-
-    view_hess: list[np.ndarray | None] = [None] * len(views)
-    hess_full = np.zeros((mesh.V, 3))
-    if jacobi:
-        # Diagonal Gauss-Newton scale of the (nearly linear) albedo problem, per view:
-        # 2 sum_x w I(x) dI/da_i / a_i (a row-sum majorizer of the diagonal), from one
-        # backward pass with the image itself as the adjoint.
-        for vi, (_, w, count) in enumerate(targets):
-            if count == 0:
-                continue
-            albedo_var[0] = None
-            img = render(vi, 7_000_003 + vi, cfg.spp_train)
-            dr.backward(dr.sum(img * dr.detach(img) * w, axis=None))
-            q = np.asarray(dr.grad(albedo_var[0]), dtype=np.float64).reshape(mesh.V, 3)
-            h = 2.0 * np.maximum(q, 0.0) / np.maximum(albedo, 0.02) / (3.0 * count)
-            view_hess[vi] = h.astype(np.float32)
-            hess_full += h / len(views)
-        albedo_var[0] = None
-        for name in adam_names:  # the passes above must not leak into the first step
-            dr.clear_grad(opt[scene.key(name)])
-        hess_full += (2.0 * cfg.smooth_weight / mesh.V) * reg_diag
-        hess_full += 1e-6 * float(hess_full.mean()) + 1e-12
-
+    fit = _setup_fit(work, views, envmap, cfg, variant)
     rng = np.random.default_rng(cfg.seed)
     decay = (cfg.lr_final / cfg.lr) ** (1.0 / max(n_iter - 1, 1)) if cfg.lr > 0 else 1.0
     per_iter = min(cfg.views_per_iter, len(views))
     avg_start = min(int(cfg.average_from * n_iter), n_iter - 1)
-    avg: dict[str, np.ndarray] = {}
-    n_avg = 0
     t0 = time.perf_counter()
     for it in range(n_iter):
         lr = cfg.lr * decay**it
-        opt.set_learning_rate(lr)
-        for name in adam_names:
-            if name != "base_color":
-                opt.set_learning_rate({scene.key(name): lr * cfg.roughness_lr_scale})
-        loss_sum = 0.0
         batch = rng.choice(len(views), size=per_iter, replace=False)
-        for n, vi in enumerate(batch):
-            ref, w, count = targets[vi]
-            if count == 0:
-                continue
-            img = render(vi, it * 1009 + n, cfg.spp_train)
-            diff = (dr.minimum(img, 1.0) - ref) * w
-            err = dr.abs(diff) if cfg.loss == "l1" else dr.square(diff)
-            loss = dr.sum(err, axis=None) / (3.0 * count * per_iter)
-            dr.backward(loss)
-            loss_sum += float(loss.array[0])  # sync
-        if jacobi:
-            # batch Gauss-Newton scale plus the full one as damping: a vertex seen in few
-            # views is not over-stepped, one unseen in this batch barely moves
-            g = np.asarray(dr.grad(albedo_var[0]), dtype=np.float64).reshape(mesh.V, 3)
-            g += (2.0 * cfg.smooth_weight / mesh.V) * (lap_t @ (lap @ albedo))
-            hess = (
-                hess_full + sum(view_hess[v] for v in batch if view_hess[v] is not None) / per_iter
-            )
-            step = cfg.jacobi_step * (lr / cfg.lr if cfg.lr > 0 else 1.0)
-            albedo = np.clip(albedo - step * g / hess, *ranges["base_color"])
-        for name in adam_names:
-            key = scene.key(name)
-            k = MI_ATTRS[name][1]
-            x = np.asarray(opt[key], dtype=np.float64).reshape(mesh.V, k)
-            g = np.asarray(dr.grad(opt[key]), dtype=np.float64).reshape(mesh.V, k)
-            if cfg.smooth_weight > 0:
-                g += (2.0 * cfg.smooth_weight / mesh.V) * (lap_t @ (lap @ x))
-            dr.set_grad(opt[key], mi.Float(g.astype(np.float32).ravel()))
-        if adam_names:
-            opt.step()
-        for name in adam_names:
-            key = scene.key(name)
-            opt[key] = dr.clip(opt[key], *ranges[name])
-        if jacobi:
-            albedo_var[0] = None
-            scene.params[bc_key] = mi.Float(albedo.astype(np.float32).ravel())
-        scene.params.update(opt)
-        if it >= avg_start:  # iterate averaging: the mean of the last iterates has less noise
-            for name in MI_ATTRS:
-                value = np.asarray(scene.params[scene.key(name)], dtype=np.float64)
-                avg[name] = avg.get(name, 0.0) + value
-            n_avg += 1
+        loss_sum = _image_loss(fit, batch, it)
+        if fit.jacobi:
+            _jacobi_step(fit, batch, lr)
+        _adam_step(fit, lr)
+        _commit_iterate(fit, average=it >= avg_start)
         report.losses.append(loss_sum)
         if it % 25 == 0 or it == n_iter - 1:
             log.info("material fit %d/%d: image loss %.5f", it + 1, n_iter, loss_sum)
     report.iterations = n_iter
     report.seconds = time.perf_counter() - t0
     out = mesh.copy()
-    for name in MI_ATTRS:
-        k = MI_ATTRS[name][1]
-        out.set_attr(name, (avg[name] / n_avg).reshape(mesh.V, k))
+    for name, (_, k) in MI_ATTRS.items():
+        out.set_attr(name, (fit.avg[name] / fit.n_avg).reshape(mesh.V, k))
     return out, report
 
 
