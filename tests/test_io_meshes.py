@@ -195,6 +195,26 @@ def test_binary_layouts_match_reference(tmp_path, endian, counts):
     np.testing.assert_allclose(np.stack([elements["vertex"][k] for k in "xyz"], 1), pos)
 
 
+@pytest.mark.parametrize("window", [1, 7, 64, 1 << 20])
+def test_row_search_in_small_windows_matches_reference(tmp_path, monkeypatch, window):
+    """Mixed polygons (the pointer-jumping path), searched window by window; > 4096 rows so
+    that the jump tables are used; a truncated file still raises."""
+    from mitremesh.io import ply
+
+    rng = np.random.default_rng(3)
+    counts = rng.integers(3, 7, 5000).tolist()
+    p = tmp_path / "poly.ply"
+    _poly_ply(p, "<", counts)
+    ref = reference_ply(p)
+    monkeypatch.setattr(ply, "ROW_SEARCH_WINDOW", window)
+    faces = read_ply(p)[0]["face"]["vertex_indices"]
+    assert faces.counts.tolist() == counts
+    assert faces.values.tolist() == [i for r in ref["face"] for i in r[0]]
+    p.write_bytes(p.read_bytes()[:-3])
+    with pytest.raises(FormatError, match="truncated"):
+        read_ply(p)
+
+
 def test_polygons_are_triangulated_and_reported(tmp_path):
     p = tmp_path / "poly.ply"
     _, col = _poly_ply(p, "<", [4, 3, 5])

@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_bytes_atomic
 from ..errors import FormatError
+from .ply import PlyList, read_ply, write_ply
 
 #: SH band-0 constant Y_0^0 = 1 / (2 sqrt(pi)); colour = SH_C0 * f_dc + 0.5.
 SH_C0 = 0.28209479177387814
@@ -50,12 +50,6 @@ FLAT_RATIO = 1e-3
 #: give infinite logits; 0 becomes a logit of about -708).
 OPACITY_EPS = 1e-12
 
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}  # fmt: skip
 _POSITION = ("x", "y", "z")
 _NORMAL = ("nx", "ny", "nz")
 _DC = ("f_dc_0", "f_dc_1", "f_dc_2")
@@ -266,74 +260,21 @@ def save_gaussians(path: str | os.PathLike, g: Gaussians, sh_degree: int | None 
             writes ``g``'s own degree.
     """
     names, table = encode(g, sh_degree)
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {g.N}"]
-    header += [f"property float {n}" for n in names]
-    header.append("end_header")
-    data = ("\n".join(header) + "\n").encode("ascii") + np.ascontiguousarray(table).tobytes()
-    write_bytes_atomic(path, data)
+    write_ply(path, {"vertex": {n: table[:, i] for i, n in enumerate(names)}})
 
 
 # -- reading ------------------------------------------------------------------------------
-def _parse_header(path: Path, fh) -> tuple[str, list[tuple[str, int, list[tuple[str, str]]]]]:
-    if fh.readline().strip() != b"ply":
-        raise FormatError(f"{path}: not a PLY file (first line is not 'ply')")
-    fmt, elements = None, []
-    while True:
-        line = fh.readline()
-        if not line:
-            raise FormatError(f"{path}: PLY header has no 'end_header'")
-        words = line.decode("ascii", "replace").split()
-        if not words or words[0] in ("comment", "obj_info"):
-            continue
-        if words[0] == "end_header":
-            break
-        if words[0] == "format" and len(words) >= 2:
-            fmt = words[1]
-        elif words[0] == "element" and len(words) == 3:
-            elements.append((words[1], int(words[2]), []))
-        elif words[0] == "property" and elements:
-            if words[1] == "list":
-                elements[-1][2].append((words[-1], "list"))
-            elif len(words) == 3 and words[1] in _PLY_TYPES:
-                elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
-            else:
-                raise FormatError(f"{path}: unsupported PLY property line {line.strip()!r}")
-        else:
-            raise FormatError(f"{path}: cannot parse PLY header line {line.strip()!r}")
-    if fmt not in ("binary_little_endian", "binary_big_endian", "ascii"):
-        raise FormatError(f"{path}: unsupported PLY format {fmt!r}")
-    return fmt, elements
-
-
 def _read_vertices(path: Path) -> dict[str, np.ndarray]:
-    with open(path, "rb") as fh:
-        fmt, elements = _parse_header(path, fh)
-        if not elements or elements[0][0] != "vertex":
-            raise FormatError(f"{path}: the first PLY element must be 'vertex' (the Gaussians)")
-        _, count, props = elements[0]
-        for name, t in props:
-            if t == "list":
-                raise FormatError(f"{path}: vertex property {name!r} is a list; expected scalars")
-        if fmt == "ascii":
-            rows = [fh.readline() for _ in range(count)]
-            try:
-                table = np.loadtxt(rows, dtype=np.float64, ndmin=2)
-            except ValueError as e:
-                raise FormatError(f"{path}: bad ASCII vertex data ({e})") from None
-            if table.shape != (count, len(props)) and count:
-                raise FormatError(f"{path}: ASCII vertex rows must have {len(props)} values")
-            return {n: table[:, i] for i, (n, _) in enumerate(props)} if count else {
-                n: np.zeros(0) for n, _ in props}  # fmt: skip
-        endian = "<" if fmt == "binary_little_endian" else ">"
-        dtype = np.dtype([(n, endian + t) for n, t in props])
-        raw = fh.read(dtype.itemsize * count)
-        if len(raw) < dtype.itemsize * count:
-            raise FormatError(
-                f"{path}: file truncated: {count} vertices of {dtype.itemsize} bytes "
-                f"need {dtype.itemsize * count} bytes, found {len(raw)}"
-            )
-        data = np.frombuffer(raw, dtype=dtype, count=count)
-        return {n: data[n].astype(np.float64) for n, _ in props}
+    """The scalar columns of the file's first element, ``vertex``, as float64 (N,) arrays."""
+    elements, _ = read_ply(path)
+    if not elements or next(iter(elements)) != "vertex":
+        raise FormatError(f"{path}: the first PLY element must be 'vertex' (the Gaussians)")
+    cols = {}
+    for name, col in elements["vertex"].items():
+        if isinstance(col, PlyList):
+            raise FormatError(f"{path}: vertex property {name!r} is a list; expected scalars")
+        cols[name] = col.astype(np.float64)
+    return cols
 
 
 def _require(path: Path, cols: dict, names) -> np.ndarray:

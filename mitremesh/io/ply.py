@@ -5,8 +5,9 @@ array of its stored dtype, a list property a :class:`PlyList` (counts and flat v
 Binary elements whose list lengths are all equal (triangle meshes) are parsed in one
 ``np.frombuffer``; other layouts (mixed polygons, several lists per row) are parsed without
 a per-row Python loop: every byte offset's "next row" offset is computed at once and the row
-starts are found by pointer jumping (``log2(N)`` gathers). ASCII bodies are one token stream
-and go through the same code with "one token" as the unit.
+starts are found by pointer jumping (``log2(K)`` gathers). ASCII bodies are one token stream
+and go through the same code with "one token" as the unit. That search runs over windows of
+:data:`ROW_SEARCH_WINDOW` offsets, so its memory does not grow with the file.
 
 Truncated files, unknown types and malformed headers raise :class:`FormatError` naming the
 file and the element or header line.
@@ -147,11 +148,17 @@ class _Stream:
         return 1 if self.endian is None else int(code[1])
 
     def read(self, pos: np.ndarray, code: str) -> np.ndarray:
+        """(len(pos),) values of type ``code`` stored at offsets ``pos``."""
         if self.endian is None:
             return self.data[pos]
         n = int(code[1])
-        raw = self.data[pos[:, None] + np.arange(n)] if n > 1 else self.data[pos][:, None]
-        return np.ascontiguousarray(raw).view(self.endian + code).ravel()
+        out = np.empty(len(pos), dtype=self.endian + code)
+        raw = out.view(np.uint8).reshape(len(pos), n)
+        step = ROW_SEARCH_WINDOW  # gather byte by byte in blocks: bounded temporaries
+        for a in range(0, len(pos), step):
+            p = pos[a : a + step]
+            raw[a : a + len(p)] = self.data[p[:, None] + np.arange(n)]
+        return out
 
 
 def _row_ends(st: _Stream, start: np.ndarray, props: list[_Prop]) -> np.ndarray:
@@ -171,39 +178,63 @@ def _row_ends(st: _Stream, start: np.ndarray, props: list[_Prop]) -> np.ndarray:
     return np.where(bad, st.length + 1, cur)
 
 
+#: Offsets searched at once by the general-layout row search: its memory is a few times
+#: this many int64 values, whatever the file size.
+ROW_SEARCH_WINDOW = 1 << 20
+
+
 def _row_starts(st: _Stream, offset: int, n: int, props: list[_Prop], where: str) -> np.ndarray:
     """Offsets of rows 0..n (n + 1 values, the last one the element's end).
 
-    ``nxt[p]`` (the end of a row starting at p) is computed for every offset at once; the
-    chain 0 -> nxt[0] -> ... is then followed K rows at a time (``nxt`` composed K times by
-    log2(K) doublings), and the K - 1 rows between anchors are filled in K vectorized steps.
+    The body is searched one window of :data:`ROW_SEARCH_WINDOW` offsets at a time, each
+    window starting at a row start: the end of a row starting at every offset of the window
+    is computed at once, and :func:`_chain` follows the rows until one ends beyond the
+    window, where the next window starts.
     """
-    length = st.length
-    itype = np.int32 if length + 2 < 2**31 else np.int64
-    sink = length + 1  # "no valid row here"; maps to itself
-    nxt = np.full(length + 2, sink, dtype=itype)
-    cand = np.arange(offset, length, dtype=np.int64)
-    nxt[offset:length] = np.minimum(_row_ends(st, cand, props), sink)
-    k_log = 6 if n >= 4096 else 0
+    starts, got, a = [], 0, offset
+    while got < n:
+        w = min(ROW_SEARCH_WINDOW, st.length - a)
+        if w <= 0:
+            raise FormatError(f"{where}: truncated or corrupt (rows do not fit in the file)")
+        ends = _row_ends(st, np.arange(a, a + w, dtype=np.int64), props)  # (w,) int64
+        rows = _chain(ends - a, n - got)  # (R,) int64 row starts relative to a
+        starts.append(rows + a)
+        got += len(rows)
+        a = int(ends[rows[-1]])
+        if a > st.length:
+            raise FormatError(f"{where}: truncated or corrupt (rows do not fit in the file)")
+    starts.append(np.array([a], dtype=np.int64))
+    return np.concatenate(starts)
+
+
+def _chain(rel_end: np.ndarray, limit: int) -> np.ndarray:
+    """Row starts 0 -> rel_end[0] -> ... inside a window of ``len(rel_end)`` offsets.
+
+    Stops after ``limit`` rows or at the first row that ends at or beyond the window (that
+    row is included). The chain is followed K rows at a time (``nxt`` composed K times by
+    log2(K) doublings); the K - 1 rows between anchors are filled in K vectorized steps.
+    """
+    w = len(rel_end)
+    sink = w  # "outside the window"; maps to itself
+    nxt = np.empty(w + 1, dtype=np.int32)
+    nxt[:w] = np.minimum(rel_end, sink)
+    nxt[w] = sink
+    k_log = 6 if min(limit, w) >= 4096 else 0
     jump = nxt
     for _ in range(k_log):
         jump = jump[jump]
     k = 1 << k_log
-    n_anchor = n // k + 1
-    anchors = np.empty(n_anchor, dtype=itype)
-    p = offset
-    for a in range(n_anchor):  # n / 64 scalar steps
-        anchors[a] = p
-        p = jump[p]
-    pos = np.empty((n_anchor, k), dtype=itype)
-    cur = anchors
+    anchors, p = [], 0
+    while p != sink and len(anchors) * k < limit:  # rows / 64 scalar steps
+        anchors.append(p)
+        p = int(jump[p])
+    pos = np.empty((len(anchors), k), dtype=np.int64)
+    cur = np.array(anchors, dtype=np.int64)
     for r in range(k):
         pos[:, r] = cur
         cur = nxt[cur]
-    pos = pos.ravel()[: n + 1].astype(np.int64)
-    if pos[-1] > length:
-        raise FormatError(f"{where}: truncated or corrupt (rows do not fit in the file)")
-    return pos
+    pos = pos.ravel()
+    return pos[pos != sink][:limit]
 
 
 def _fixed_layout(st: _Stream, offset: int, props: list[_Prop]) -> list[int] | None:
@@ -281,7 +312,9 @@ def _read_element(st: _Stream, offset: int, el: _Element, where: str) -> tuple[d
         c = st.read(cur, p.count_code).astype(np.int64)
         cur += st.size(p.count_code)
         first = np.cumsum(c) - c
-        item = np.repeat(cur, c) + (np.arange(c.sum()) - np.repeat(first, c)) * st.size(p.code)
+        size = st.size(p.code)
+        item = np.arange(c.sum(), dtype=np.int64) * size  # item j of row i: cur_i + (j - first_i)
+        item += np.repeat(cur - first * size, c)
         out[p.name] = PlyList(c, st.read(item, p.code))
         cur += c * st.size(p.code)
     return _check_ints(out, el, where), int(pos[-1])
