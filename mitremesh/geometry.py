@@ -1,9 +1,11 @@
-"""Vectorized geometry on (positions, faces) arrays: edges, normals, areas, Laplacian, sizes."""
+"""Vectorized geometry on (positions, faces) arrays: edges, normals, areas, Laplacian, sizes;
+quaternion <-> rotation matrix."""
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial.transform import Rotation
 
 
 def face_normals(positions: np.ndarray, faces: np.ndarray, normalize: bool = True) -> np.ndarray:
@@ -117,3 +119,22 @@ def sample_surface(
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     v0, v1, v2 = (positions[faces[fi, i]] for i in range(3))
     return v0 + u[:, None] * (v1 - v0) + v[:, None] * (v2 - v0), fi
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (w, x, y, z), normalized here -> (..., 3, 3) rotation matrices.
+
+    Column i of a matrix is local axis i in world coordinates (``scipy.spatial.transform``).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    flat = q.reshape(-1, 4)[:, [1, 2, 3, 0]]  # scipy wants (x, y, z, w)
+    return Rotation.from_quat(flat).as_matrix().reshape(q.shape[:-1] + (3, 3))
+
+
+def matrix_to_quat(r: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (w, x, y, z) with w >= 0."""
+    r = np.asarray(r, dtype=np.float64)
+    xyzw = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_quat()
+    q = xyzw[:, [3, 0, 1, 2]]
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    return q.reshape(r.shape[:-2] + (4,))

@@ -16,6 +16,7 @@ import pytest
 from conftest import shared_file
 
 from mitremesh.errors import FormatError, InputError
+from mitremesh.geometry import quat_to_matrix as quat_to_rot
 from mitremesh.io.camera import Camera, look_at, orbit_cameras
 from mitremesh.io.cameras import (
     load_dtu,
@@ -23,7 +24,7 @@ from mitremesh.io.cameras import (
     save_nerf,
 )
 from mitremesh.io.capture import square_pixels
-from mitremesh.io.colmap import load_colmap, quat_to_rot, save_colmap
+from mitremesh.io.colmap import load_colmap, save_colmap
 
 
 def sphere_centroid(mi, cam: Camera, point: np.ndarray, radius_px=1.5, crop=16, spp=64):

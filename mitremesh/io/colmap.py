@@ -16,6 +16,7 @@ import numpy as np
 
 from ..atomic import write_text_atomic
 from ..errors import FormatError, InputError
+from ..geometry import matrix_to_quat, quat_to_matrix
 from .camera import Camera
 from .cameras import CameraSet
 
@@ -87,58 +88,6 @@ def _read_colmap_cameras(path: Path) -> dict[int, dict]:
     return out
 
 
-def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """(4,) unit quaternion (w, x, y, z) -> (3, 3) rotation matrix."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def rot_to_quat(r: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation matrix -> (4,) unit quaternion (w, x, y, z) with w >= 0."""
-    # The eigenvector of the symmetric 4x4 matrix of Bar-Itzhack's method is robust for any r.
-    k = (
-        np.array(
-            [
-                [
-                    r[0, 0] - r[1, 1] - r[2, 2],
-                    r[1, 0] + r[0, 1],
-                    r[2, 0] + r[0, 2],
-                    r[2, 1] - r[1, 2],
-                ],
-                [
-                    r[1, 0] + r[0, 1],
-                    r[1, 1] - r[0, 0] - r[2, 2],
-                    r[2, 1] + r[1, 2],
-                    r[0, 2] - r[2, 0],
-                ],
-                [
-                    r[2, 0] + r[0, 2],
-                    r[2, 1] + r[1, 2],
-                    r[2, 2] - r[0, 0] - r[1, 1],
-                    r[1, 0] - r[0, 1],
-                ],
-                [
-                    r[2, 1] - r[1, 2],
-                    r[0, 2] - r[2, 0],
-                    r[1, 0] - r[0, 1],
-                    r[0, 0] + r[1, 1] + r[2, 2],
-                ],
-            ]
-        )
-        / 3.0
-    )
-    vals, vecs = np.linalg.eigh(k)
-    x, y, z, w = vecs[:, np.argmax(vals)]
-    q = np.array([w, x, y, z])
-    return q if w >= 0 else -q
-
-
 def load_colmap(path: str | os.PathLike) -> CameraSet:
     """Read a COLMAP text model; images are expected in ``<path>/images/<NAME>``.
 
@@ -173,7 +122,7 @@ def load_colmap(path: str | os.PathLike) -> CameraSet:
             raise FormatError(f"{where}: invalid quaternion or translation")
         name = " ".join(tok[9:])
         w2c = np.eye(4)
-        w2c[:3, :3], w2c[:3, 3] = quat_to_rot(q), t
+        w2c[:3, :3], w2c[:3, 3] = quat_to_matrix(q), t
         entries.append((name, cid, np.linalg.inv(w2c)))
         i += 2  # the POINTS2D line follows every image line
     if not entries:
@@ -200,7 +149,7 @@ def save_colmap(folder: str | os.PathLike, cameras: list[Camera], names: list[st
                 f"{ids[key]} PINHOLE {c.width} {c.height} {c.fx!r} {c.fy!r} {c.cx!r} {c.cy!r}"
             )
         w2c = np.linalg.inv(c.c2w)
-        q, t = rot_to_quat(w2c[:3, :3]), w2c[:3, 3]
+        q, t = matrix_to_quat(w2c[:3, :3]), w2c[:3, 3]
         vals = " ".join(repr(float(v)) for v in (*q, *t))
         img_lines += [f"{k + 1} {vals} {ids[key]} {name}", ""]
     write_text_atomic(folder / "cameras.txt", "# mitremesh\n" + "\n".join(cam_lines) + "\n")

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..geometry import matrix_to_quat, quat_to_matrix
 from .ply import PlyList, read_ply, write_ply
 
 #: SH band-0 constant Y_0^0 = 1 / (2 sqrt(pi)); colour = SH_C0 * f_dc + 0.5.
@@ -142,62 +143,6 @@ def _array(name: str, value, tail: tuple, n: int | None = None) -> np.ndarray:
         )
         raise ValueError(f"Gaussians.{name}: expected shape ({want}), got {a.shape}")
     return a
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(N, 4) quaternions (w, x, y, z), normalized here -> (N, 3, 3) rotation matrices."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-300)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r = np.empty(q.shape[:-1] + (3, 3))
-    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    r[..., 0, 1] = 2 * (x * y - w * z)
-    r[..., 0, 2] = 2 * (x * z + w * y)
-    r[..., 1, 0] = 2 * (x * y + w * z)
-    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    r[..., 1, 2] = 2 * (y * z - w * x)
-    r[..., 2, 0] = 2 * (x * z - w * y)
-    r[..., 2, 1] = 2 * (y * z + w * x)
-    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
-
-
-def matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices -> (N, 4) unit quaternions (w, x, y, z) with w >= 0.
-
-    Shepperd's method: per matrix, the largest of (trace, diagonal entries) selects the
-    numerically stable formula.
-    """
-    r = np.asarray(r, dtype=np.float64)
-    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
-    tr = m00 + m11 + m22
-    case = np.argmax(np.stack([tr, m00, m11, m22], axis=-1), axis=-1)
-    # each row of (w, x, y, z) * 4s for the four cases
-    s = np.sqrt(np.maximum(1.0 + np.stack([tr, m00 - m11 - m22, m11 - m00 - m22,
-                                           m22 - m00 - m11], -1), 1e-300))  # fmt: skip
-    s = np.take_along_axis(s, case[..., None], -1)[..., 0] * 2  # 4 * |component|
-    d21, d02, d10 = (
-        r[..., 2, 1] - r[..., 1, 2],
-        r[..., 0, 2] - r[..., 2, 0],
-        r[..., 1, 0] - r[..., 0, 1],
-    )
-    s01, s02, s12 = (
-        r[..., 0, 1] + r[..., 1, 0],
-        r[..., 0, 2] + r[..., 2, 0],
-        r[..., 1, 2] + r[..., 2, 1],
-    )
-    cand = np.stack(
-        [
-            np.stack([s * s / 4, d21, d02, d10], -1),
-            np.stack([d21, s * s / 4, s01, s02], -1),
-            np.stack([d02, s01, s * s / 4, s12], -1),
-            np.stack([d10, s02, s12, s * s / 4], -1),
-        ],
-        axis=-2,
-    )  # (..., 4 cases, 4)
-    q = np.take_along_axis(cand, case[..., None, None], -2)[..., 0, :] / s[..., None]
-    q *= np.where(q[..., :1] < 0, -1.0, 1.0)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 # -- writing ------------------------------------------------------------------------------
