@@ -31,13 +31,25 @@ SSIM_SIGMA = 1.5
 # ---------------------------------------------------------------------------------------
 
 
-def _as_points(x, samples: int, seed: int, name: str) -> np.ndarray:
-    """(N, 3) surface samples of a Mesh / (positions, faces) pair, or the points themselves."""
-    if isinstance(x, Mesh):
-        return sample_surface(x.positions, x.faces, samples, seed)[0]
-    if isinstance(x, tuple) and len(x) == 2:
-        pos, faces = (np.asarray(a) for a in x)
-        return sample_surface(pos.astype(np.float64), faces.astype(np.int64), samples, seed)[0]
+def surface_points(x, samples: int, seed: int, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Samples and reference positions of a surface, for Chamfer distances.
+
+    Args:
+        x: a :class:`~mitremesh.mesh.Mesh` or a ``(positions (V, 3), faces (F, 3))`` tuple
+            (sampled ``samples`` times, area weighted, with ``seed``), or an (N, 3) point
+            array (the points themselves are the samples).
+        name: how error messages call ``x``.
+
+    Returns:
+        (samples (N, 3) float64, reference positions (V, 3): the vertices or the points).
+    """
+    if isinstance(x, Mesh) or (isinstance(x, tuple) and len(x) == 2):
+        pos, faces = (x.positions, x.faces) if isinstance(x, Mesh) else x
+        pos = np.asarray(pos, dtype=np.float64)
+        faces = np.asarray(faces, dtype=np.int64)
+        if len(faces) == 0:
+            raise ValueError(f"chamfer: {name}: a mesh without faces cannot be sampled")
+        return sample_surface(pos, faces, samples, seed)[0], pos
     pts = np.asarray(x, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise ValueError(
@@ -46,15 +58,38 @@ def _as_points(x, samples: int, seed: int, name: str) -> np.ndarray:
         )
     if not np.isfinite(pts).all():
         raise ValueError(f"chamfer: {name} contains NaN or inf points")
-    return pts
+    return pts, pts
 
 
-def _reference_points(x) -> np.ndarray:
-    if isinstance(x, Mesh):
-        return x.positions
-    if isinstance(x, tuple) and len(x) == 2:
-        return np.asarray(x[0], dtype=np.float64)
-    return np.asarray(x, dtype=np.float64)
+def nearest_distances(pa: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(d_ab (Na,), d_ba (Nb,)): distance of each point of ``pa`` to ``pb`` and back."""
+    return cKDTree(pb).query(pa, k=1)[0], cKDTree(pa).query(pb, k=1)[0]
+
+
+def capped_mean(
+    d: np.ndarray, cap: float | None, mode: str = "clip", squared: bool = False
+) -> float:
+    """Mean of distances ``d`` (or of their squares), with outliers above ``cap`` clipped
+    to it (``"clip"``) or left out (``"drop"``; ``cap`` itself when all are dropped)."""
+    if mode not in ("clip", "drop"):
+        raise ValueError(f"chamfer: cap_mode must be 'clip' or 'drop', got {mode!r}")
+    if cap is not None:
+        if mode == "clip":
+            d = np.minimum(d, cap)
+        else:
+            d = d[d <= cap]
+            if not len(d):
+                return float(cap**2 if squared else cap)
+    return float(np.mean(d**2) if squared else np.mean(d))
+
+
+def precision_recall(d_ab: np.ndarray, d_ba: np.ndarray, threshold: float) -> dict[str, float]:
+    """``precision``/``recall`` (fractions of the distances below ``threshold``), ``fscore``."""
+    precision = float(np.mean(d_ab < threshold))
+    recall = float(np.mean(d_ba < threshold))
+    denom = precision + recall
+    fscore = 2.0 * precision * recall / denom if denom > 0 else 0.0
+    return {"precision": precision, "recall": recall, "fscore": fscore}
 
 
 def chamfer(
@@ -91,40 +126,25 @@ def chamfer(
         raise ValueError(f"chamfer: cap must be > 0 or None, got {cap}")
     if cap_mode not in ("clip", "drop"):
         raise ValueError(f"chamfer: cap_mode must be 'clip' or 'drop', got {cap_mode!r}")
-    pa = _as_points(a, samples, seed, "a")
-    pb = _as_points(b, samples, seed + 1, "b")
+    pa, _ = surface_points(a, samples, seed, "a")
+    pb, b_ref = surface_points(b, samples, seed + 1, "b")
     if threshold is None:
-        threshold = 0.01 * bbox_diagonal(_reference_points(b))
+        threshold = 0.01 * bbox_diagonal(b_ref)
     if not threshold > 0:
         raise ValueError(
             f"chamfer: threshold must be > 0, got {threshold} (the default is 1% of b's "
             "bounding-box diagonal; pass one explicitly for a degenerate b)"
         )
-    d_ab = cKDTree(pb).query(pa, k=1)[0]  # (Na,) distance of each a-sample to b
-    d_ba = cKDTree(pa).query(pb, k=1)[0]  # (Nb,)
-    acc, comp = _capped_mean(d_ab, cap, cap_mode), _capped_mean(d_ba, cap, cap_mode)
-    precision = float(np.mean(d_ab < threshold))
-    recall = float(np.mean(d_ba < threshold))
-    denom = precision + recall
+    d_ab, d_ba = nearest_distances(pa, pb)
+    acc, comp = capped_mean(d_ab, cap, cap_mode), capped_mean(d_ba, cap, cap_mode)
     return {
         "accuracy": acc,
         "completeness": comp,
         "mean": 0.5 * (acc + comp),
-        "precision": precision,
-        "recall": recall,
-        "fscore": 2.0 * precision * recall / denom if denom > 0 else 0.0,
+        **precision_recall(d_ab, d_ba, threshold),
         "threshold": float(threshold),
         "cap": float(cap) if cap is not None else float("inf"),
     }
-
-
-def _capped_mean(d: np.ndarray, cap: float | None, mode: str) -> float:
-    if cap is None:
-        return float(d.mean())
-    if mode == "clip":
-        return float(np.minimum(d, cap).mean())
-    kept = d[d <= cap]
-    return float(kept.mean()) if len(kept) else float(cap)
 
 
 # ---------------------------------------------------------------------------------------
