@@ -111,20 +111,42 @@ def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
         uv: (N, 2) coordinates (x right, y down); outside points clamp to the border.
 
     Returns:
-        (N,) or (N, C) values.
+        (N,) or (N, C) values (see :func:`sample_bilinear_xy`).
     """
-    H, W = image.shape[:2]  # noqa: N806
-    x = np.clip(uv[:, 0] - 0.5, 0.0, W - 1.0)
-    y = np.clip(uv[:, 1] - 0.5, 0.0, H - 1.0)
-    x0 = np.minimum(np.floor(x).astype(np.int64), max(W - 2, 0))
-    y0 = np.minimum(np.floor(y).astype(np.int64), max(H - 2, 0))
-    x1, y1 = np.minimum(x0 + 1, W - 1), np.minimum(y0 + 1, H - 1)
-    fx, fy = x - x0, y - y0
-    if image.ndim == 3:
+    return sample_bilinear_xy(image, uv[:, 0], uv[:, 1])
+
+
+def sample_bilinear_xy(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`sample_bilinear` at coordinates ``u`` (N,) (x right) and ``v`` (N,) (y down).
+
+    Computed in the image's precision: float32 for a float32 image, else float64.
+
+    Returns:
+        (N,) or (N, C) samples.
+    """
+    img = np.asarray(image)
+    if img.dtype != np.float32:
+        img = img.astype(np.float64)
+    ft = img.dtype.type
+    h, w = img.shape[:2]
+    flat = img.reshape(h * w, -1) if img.ndim == 3 else img.reshape(-1)
+    x = np.clip(np.asarray(u, dtype=ft) - ft(0.5), 0, max(w - 1, 0))
+    y = np.clip(np.asarray(v, dtype=ft) - ft(0.5), 0, max(h - 1, 0))
+    x0 = np.minimum(x.astype(np.int64), max(w - 2, 0))
+    y0 = np.minimum(y.astype(np.int64), max(h - 2, 0))
+    fx = x - x0.astype(ft)
+    fy = y - y0.astype(ft)
+    dx, dy = int(w > 1), w * int(h > 1)
+    base = y0 * w + x0
+    if img.ndim == 3:
         fx, fy = fx[:, None], fy[:, None]
-    top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
-    bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
-    return top * (1 - fy) + bottom * fy
+    top = np.take(flat, base, axis=0)
+    top += (np.take(flat, base + dx, axis=0) - top) * fx
+    base += dy
+    bot = np.take(flat, base, axis=0)
+    bot += (np.take(flat, base + dx, axis=0) - bot) * fx
+    top += (bot - top) * fy
+    return top
 
 
 def normalize_density(values: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:

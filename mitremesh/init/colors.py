@@ -15,11 +15,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..density import sample_bilinear_xy
 from ..errors import InputError
 from ..geometry import vertex_normals
 from ..io.camera import Camera
 from ..mesh import Mesh
-from .grid import sample_bilinear
 from .raycast import MeshRaycaster
 from .visual_hull import mask_signed_distance
 
@@ -71,7 +71,7 @@ def colors_from_photos(
         idx = np.flatnonzero(ok)
         w = cos
         if mask is not None and idx.size:
-            sd = sample_bilinear(mask_signed_distance(mask), uv[idx, 0], uv[idx, 1])
+            sd = sample_bilinear_xy(mask_signed_distance(mask), uv[idx, 0], uv[idx, 1])
             keep = sd > 0
             idx = idx[keep]
             w = np.zeros(mesh.V)
@@ -81,7 +81,7 @@ def colors_from_photos(
         idx = idx[rc.visible(pos[idx], cam, nrm[idx])]
         if idx.size == 0:
             continue
-        col = sample_bilinear(img[..., :3], uv[idx, 0], uv[idx, 1])
+        col = sample_bilinear_xy(img[..., :3], uv[idx, 0], uv[idx, 1])
         acc[idx] += w[idx, None] * col
         wsum[idx] += w[idx]
         seen[idx] += 1

@@ -153,39 +153,6 @@ def pixel_index(u: np.ndarray, v: np.ndarray, cam: Camera) -> np.ndarray:
     return v.astype(np.int32) * np.int32(cam.width) + u.astype(np.int32)
 
 
-def sample_bilinear(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Bilinear lookup of ``image`` (H, W) or (H, W, C) at corner-origin pixel coordinates.
-
-    Pixel centres sit at half-integers; coordinates are clamped to the image.
-
-    Returns:
-        (N,) or (N, C) samples, float32.
-    """
-    img = np.asarray(image, dtype=np.float32)
-    h, w = img.shape[:2]
-    flat = img.reshape(h * w, -1) if img.ndim == 3 else img.reshape(-1)
-    x = np.clip(np.asarray(u, dtype=np.float32) - np.float32(0.5), 0, max(w - 1, 0))
-    y = np.clip(np.asarray(v, dtype=np.float32) - np.float32(0.5), 0, max(h - 1, 0))
-    x0 = np.minimum(x.astype(np.int32), max(w - 2, 0))
-    y0 = np.minimum(y.astype(np.int32), max(h - 2, 0))
-    fx = x - x0
-    fy = y - y0
-    dx, dy = int(w > 1), w * int(h > 1)
-    base = y0 * np.int32(w) + x0
-    if img.ndim == 3:
-        fx, fy = fx[:, None], fy[:, None]
-    top = np.take(flat, base, axis=0)
-    top += (np.take(flat, base + dx, axis=0) - top) * fx
-    base += dy
-    bot = np.take(flat, base, axis=0)
-    bot += (np.take(flat, base + dx, axis=0) - bot) * fx
-    top += (bot - top) * fy
-    return top
-
-
-# -- bounds ---------------------------------------------------------------------------
-
-
 def check_config(cfg: InitConfig) -> None:
     """Raise ConfigError for out-of-range InitConfig values (names the field)."""
     if not 0 < cfg.voxel_size <= 0.5:

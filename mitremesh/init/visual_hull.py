@@ -17,6 +17,7 @@ from scipy import ndimage
 from tqdm import tqdm
 
 from ..config import InitConfig
+from ..density import sample_bilinear_xy
 from ..errors import InputError
 from ..io.camera import Camera
 from ..mesh import Mesh
@@ -27,7 +28,6 @@ from .grid import (
     check_config,
     grid_for,
     project_slab,
-    sample_bilinear,
 )
 
 log = logging.getLogger(__name__)
@@ -95,7 +95,7 @@ def carve(
         seen = np.zeros(n, dtype=np.int32)
         for cam, sd in zip(cameras, sds):
             ok, u, v, _ = project_slab(grid, cam, i0, i1)
-            np.minimum(best, sample_bilinear(sd, u, v), out=best, where=ok)
+            np.minimum(best, sample_bilinear_xy(sd, u, v), out=best, where=ok)
             seen += ok
         best[seen < need] = OUTSIDE
         field[i0:i1] = best.reshape(i1 - i0, grid.shape[1], grid.shape[2])
