@@ -13,7 +13,7 @@ flagged in the JSON).
 Rows:
 
 - ``r3dg``: a **synthetic** R3DG cloud (we cannot run R3DG here) made from the GT materials
-  by :func:`mitremesh.relight.synthetic_cloud` — surface points (as many as GT vertices,
+  by :func:`mitremesh.bench.materials.synthetic_cloud` — surface points (as many as GT vertices,
   not at the vertices), logit-space Gaussian noise (std 0.25 on base colour, 0.3 on
   roughness), position jitter (std 0.2% of the bounding-box diagonal), normal noise (0.1)
   — written in R3DG's PLY layout and read back, then transferred by k-NN (no fitting);
@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mitremesh.bench.materials import synthetic_cloud
 from mitremesh.config import RelightConfig
 from mitremesh.io.meshes import load_mesh
 from mitremesh.metrics import psnr, ssim
@@ -58,7 +59,6 @@ from mitremesh.relight import (
     load_r3dg,
     render_relit,
     save_r3dg,
-    synthetic_cloud,
     transfer_materials,
 )
 from mitremesh.relight.finetune import colors_from_photos

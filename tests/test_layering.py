@@ -32,6 +32,7 @@ LAYERS = {
     "relight": 8,
     "scenegen": 8,
     "evaluate": 8,
+    "bench": 8.2,
     "pipeline": 8.5,
     "cli": 9,
     "__main__": 9.5,

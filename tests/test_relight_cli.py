@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from mitremesh.bench.materials import analytic_materials, bumpy_sphere, synthetic_cloud
 from mitremesh.cli import main
 from mitremesh.io.meshes import load_mesh, save_mesh
-from mitremesh.relight.r3dg import save_r3dg, synthetic_cloud
-from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere
+from mitremesh.relight.r3dg import save_r3dg
 
 
 @pytest.fixture(scope="module")

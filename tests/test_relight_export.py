@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mitremesh.bench.materials import analytic_materials, bumpy_sphere, z_up_orbit
 from mitremesh.io.meshes import load_mesh
 from mitremesh.relight.export import export_scene
 from mitremesh.relight.scene import Envmap, MaterialScene, envmap_to_world, sky_envmap
-from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere, z_up_orbit
 
 SPP = 16
 

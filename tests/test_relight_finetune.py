@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mitremesh.bench.materials import lit_test_scene, render_views
 from mitremesh.config import RelightConfig
 from mitremesh.relight.finetune import colors_from_photos, estimate_materials, fit_materials
 from mitremesh.relight.scene import Envmap
-from mitremesh.relight.synthetic import lit_test_scene, render_views
 
 CFG = dict(spp_train=8, views_per_iter=2, max_depth=3)
 

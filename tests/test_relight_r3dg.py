@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mitremesh.bench.materials import analytic_materials, bumpy_sphere, synthetic_cloud
 from mitremesh.errors import FormatError
 from mitremesh.io.ply import write_ply
 from mitremesh.relight.r3dg import (
@@ -12,9 +13,7 @@ from mitremesh.relight.r3dg import (
     load_material_gaussians,
     load_r3dg,
     save_r3dg,
-    synthetic_cloud,
 )
-from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere
 
 
 def _write(path, **cols):

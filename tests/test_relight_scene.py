@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import binary_dilation
 
+from mitremesh.bench.materials import analytic_materials, bumpy_sphere, z_up_orbit
 from mitremesh.relight.scene import (
     Envmap,
     MaterialScene,
@@ -13,7 +14,6 @@ from mitremesh.relight.scene import (
     envmap_to_world,
     sky_envmap,
 )
-from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere, z_up_orbit
 
 
 def test_r3dg_convention_matrix_and_up_axis():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mitremesh.bench.materials import analytic_materials, bumpy_sphere, synthetic_cloud
 from mitremesh.geometry import vertex_normals
-from mitremesh.relight.r3dg import MaterialCloud, synthetic_cloud
-from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere
+from mitremesh.relight.r3dg import MaterialCloud
 from mitremesh.relight.transfer import transfer_materials
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from .export import export_scene
 from .finetune import estimate_materials, fit_materials
 from .pipeline import RelightResult, load_materials, relight, render_relit
-from .r3dg import MaterialCloud, load_material_gaussians, load_r3dg, save_r3dg, synthetic_cloud
+from .r3dg import MaterialCloud, load_material_gaussians, load_r3dg, save_r3dg
 from .scene import Envmap, MaterialScene, envmap_to_world
 from .transfer import TransferReport, transfer_materials
 
@@ -29,6 +29,5 @@ __all__ = [
     "relight",
     "render_relit",
     "save_r3dg",
-    "synthetic_cloud",
     "transfer_materials",
 ]

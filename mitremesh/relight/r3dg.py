@@ -11,8 +11,8 @@ R3DG stores its per-Gaussian PBR parameters as pre-activation values (DESIGN §1
 Our own bound Gaussians (3DGS PLY written by the binding) may carry the same material
 columns as plain values in [0, 1] (no activation); :func:`load_material_gaussians` reads
 those. :func:`save_r3dg` writes a cloud in R3DG's layout, which the benchmark uses to make
-a synthetic R3DG input from ground-truth materials (:func:`synthetic_cloud`), since R3DG
-itself cannot run here.
+a synthetic R3DG input from ground-truth materials (:func:`mitremesh.bench.materials.synthetic_cloud`),
+since R3DG itself cannot run here.
 """
 
 from __future__ import annotations
@@ -25,9 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
-from ..geometry import face_areas, vertex_normals
 from ..io.ply import read_ply, write_ply
-from ..mesh import Mesh
 
 log = logging.getLogger(__name__)
 
@@ -121,13 +119,26 @@ def load_r3dg(path: str | os.PathLike) -> MaterialCloud:
         if "metallic" in names
         else np.zeros((len(pos), 1))
     )
+    return cloud_from_logits(pos, normals, bc, rough, metallic, str(path))
+
+
+def cloud_from_logits(
+    positions: np.ndarray,
+    normals: np.ndarray | None,
+    base_color_logit: np.ndarray,
+    roughness_logit: np.ndarray,
+    metallic: np.ndarray,
+    source: str,
+) -> MaterialCloud:
+    """A :class:`MaterialCloud` from R3DG's stored (pre-activation) base colour (N, 3) and
+    roughness (N, 1); ``metallic`` (N, 1) is already activated."""
     return MaterialCloud(
-        positions=pos,
+        positions=positions,
         normals=normals,
-        base_color=sigmoid(bc) * BASE_COLOR_SCALE + BASE_COLOR_BIAS,
-        roughness=sigmoid(rough) * ROUGHNESS_SCALE + ROUGHNESS_BIAS,
+        base_color=sigmoid(base_color_logit) * BASE_COLOR_SCALE + BASE_COLOR_BIAS,
+        roughness=sigmoid(roughness_logit) * ROUGHNESS_SCALE + ROUGHNESS_BIAS,
         metallic=metallic,
-        source=str(path),
+        source=source,
     )
 
 
@@ -219,66 +230,3 @@ def save_r3dg(path: str | os.PathLike, cloud: MaterialCloud, scale: float = 0.00
         cols[f"visibility_rest_{i}"] = np.zeros(n)
     cols = {k: np.asarray(v, dtype=np.float32) for k, v in cols.items()}
     write_ply(path, {"vertex": cols}, comments=("R3DG-layout material cloud (mitremesh)",))
-
-
-def synthetic_cloud(
-    mesh: Mesh,
-    count: int | None = None,
-    color_noise: float = 0.25,
-    roughness_noise: float = 0.3,
-    jitter: float = 0.002,
-    normal_noise: float = 0.1,
-    seed: int = 0,
-) -> MaterialCloud:
-    """A synthetic R3DG-like cloud sampled from a mesh with ground-truth materials.
-
-    Points are sampled area-uniformly on the surface (so they do not coincide with the
-    vertices and transfer must use k-NN), materials are interpolated barycentrically and
-    perturbed in R3DG's logit space (Gaussian noise of std ``color_noise`` /
-    ``roughness_noise``), positions are jittered by Gaussian noise of std
-    ``jitter`` × bounding-box diagonal, and normals by ``normal_noise`` (radians, approx.).
-
-    Args:
-        mesh: needs attributes ``base_color`` (V, 3) and ``roughness`` (V, 1);
-            ``metallic`` is optional.
-        count: number of points (default: the vertex count).
-    """
-    for name in ("base_color", "roughness"):
-        if name not in mesh.attrs:
-            raise ValueError(f"synthetic_cloud: mesh has no {name!r} attribute")
-    rng = np.random.default_rng(seed)
-    count = int(count or mesh.V)
-    area = face_areas(mesh.positions, mesh.faces)
-    fi = rng.choice(mesh.F, size=count, p=area / area.sum())
-    u, v = rng.random(count), rng.random(count)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    bary = np.stack([1 - u - v, u, v], axis=1)  # (N, 3)
-    corners = mesh.faces[fi]  # (N, 3)
-
-    def interp(values: np.ndarray) -> np.ndarray:
-        return np.einsum("nk,nkc->nc", bary, values[corners])
-
-    diag = float(np.linalg.norm(mesh.positions.max(0) - mesh.positions.min(0)))
-    pos = interp(mesh.positions) + rng.normal(0, jitter * diag, (count, 3))
-    nrm = interp(vertex_normals(mesh.positions, mesh.faces)) + rng.normal(
-        0, normal_noise, (count, 3)
-    )
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-    bc = (interp(mesh.attrs["base_color"]) - BASE_COLOR_BIAS) / BASE_COLOR_SCALE
-    bc = logit(np.clip(bc, 1e-4, 1 - 1e-4)) + rng.normal(0, color_noise, (count, 3))
-    r = (interp(mesh.attrs["roughness"]) - ROUGHNESS_BIAS) / ROUGHNESS_SCALE
-    r = logit(np.clip(r, 1e-4, 1 - 1e-4)) + rng.normal(0, roughness_noise, (count, 1))
-    metallic = (
-        np.clip(interp(mesh.attrs["metallic"]), 0, 1)
-        if "metallic" in mesh.attrs
-        else np.zeros((count, 1))
-    )
-    return MaterialCloud(
-        positions=pos,
-        normals=nrm,
-        base_color=sigmoid(bc) * BASE_COLOR_SCALE + BASE_COLOR_BIAS,
-        roughness=sigmoid(r) * ROUGHNESS_SCALE + ROUGHNESS_BIAS,
-        metallic=metallic,
-        source="synthetic R3DG cloud",
-    )

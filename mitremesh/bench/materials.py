@@ -1,10 +1,12 @@
-"""Reference renders and a small analytic lit scene for tests and benchmarks.
+"""Benchmark fixtures for relighting: reference renders, an analytic lit scene and a
+synthetic R3DG cloud made from ground-truth materials (not part of the public API).
 
 :func:`render_views` renders a mesh with materials under an env map for a list of cameras
 (the same ``path`` + ``principled`` set-up used for relighting, so ground truth and
 prediction differ only in their materials). :func:`analytic_materials` gives smooth but
 non-trivial albedo/roughness fields on any shape, and :func:`lit_test_scene` combines both
 into a self-made lit scene (used until/unless the generated ``make-scene lit`` exists).
+:func:`synthetic_cloud` stands in for an R3DG reconstruction, which cannot run here.
 """
 
 from __future__ import annotations
@@ -14,9 +16,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import face_areas, vertex_normals
 from ..io.camera import Camera, orbit_cameras
 from ..mesh import Mesh
-from .scene import Envmap, MaterialScene, attribute_maps
+from ..relight.r3dg import (
+    BASE_COLOR_BIAS,
+    BASE_COLOR_SCALE,
+    ROUGHNESS_BIAS,
+    ROUGHNESS_SCALE,
+    MaterialCloud,
+    cloud_from_logits,
+    logit,
+)
+from ..relight.scene import Envmap, MaterialScene, attribute_maps
 
 
 @dataclass
@@ -126,3 +138,59 @@ def z_up_orbit(count: int, resolution: int, radius: float = 3.5, seed: int = 0) 
     swap = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1.0]])  # y-up -> z-up
     cams = orbit_cameras(count, radius, resolution, resolution, fov_deg=40.0, seed=seed)
     return [c.with_c2w(swap @ c.c2w) for c in cams]
+
+
+def synthetic_cloud(
+    mesh: Mesh,
+    count: int | None = None,
+    color_noise: float = 0.25,
+    roughness_noise: float = 0.3,
+    jitter: float = 0.002,
+    normal_noise: float = 0.1,
+    seed: int = 0,
+) -> MaterialCloud:
+    """A synthetic R3DG-like cloud sampled from a mesh with ground-truth materials.
+
+    Points are sampled area-uniformly on the surface (so they do not coincide with the
+    vertices and transfer must use k-NN), materials are interpolated barycentrically and
+    perturbed in R3DG's logit space (Gaussian noise of std ``color_noise`` /
+    ``roughness_noise``), positions are jittered by Gaussian noise of std
+    ``jitter`` × bounding-box diagonal, and normals by ``normal_noise`` (radians, approx.).
+
+    Args:
+        mesh: needs attributes ``base_color`` (V, 3) and ``roughness`` (V, 1);
+            ``metallic`` is optional.
+        count: number of points (default: the vertex count).
+    """
+    for name in ("base_color", "roughness"):
+        if name not in mesh.attrs:
+            raise ValueError(f"synthetic_cloud: mesh has no {name!r} attribute")
+    rng = np.random.default_rng(seed)
+    count = int(count or mesh.V)
+    area = face_areas(mesh.positions, mesh.faces)
+    fi = rng.choice(mesh.F, size=count, p=area / area.sum())
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    bary = np.stack([1 - u - v, u, v], axis=1)  # (N, 3)
+    corners = mesh.faces[fi]  # (N, 3)
+
+    def interp(values: np.ndarray) -> np.ndarray:
+        return np.einsum("nk,nkc->nc", bary, values[corners])
+
+    diag = float(np.linalg.norm(mesh.positions.max(0) - mesh.positions.min(0)))
+    pos = interp(mesh.positions) + rng.normal(0, jitter * diag, (count, 3))
+    nrm = interp(vertex_normals(mesh.positions, mesh.faces)) + rng.normal(
+        0, normal_noise, (count, 3)
+    )
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    bc = (interp(mesh.attrs["base_color"]) - BASE_COLOR_BIAS) / BASE_COLOR_SCALE
+    bc = logit(np.clip(bc, 1e-4, 1 - 1e-4)) + rng.normal(0, color_noise, (count, 3))
+    r = (interp(mesh.attrs["roughness"]) - ROUGHNESS_BIAS) / ROUGHNESS_SCALE
+    r = logit(np.clip(r, 1e-4, 1 - 1e-4)) + rng.normal(0, roughness_noise, (count, 1))
+    metallic = (
+        np.clip(interp(mesh.attrs["metallic"]), 0, 1)
+        if "metallic" in mesh.attrs
+        else np.zeros((count, 1))
+    )
+    return cloud_from_logits(pos, nrm, bc, r, metallic, "synthetic R3DG cloud")
