@@ -12,7 +12,7 @@ import os
 import sys
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from .atomic import write_text_atomic
 from .errors import InputError
@@ -51,8 +51,14 @@ def from_dict(cls: type[T], data: dict, source: str = "config") -> T:
         )
     hints = typing.get_type_hints(cls)
     names = {f.name: f for f in dataclasses.fields(cls)}
+    retired = getattr(cls, "RETIRED", {})
     kwargs = {}
     for key, value in data.items():
+        if key in retired and key not in names:
+            default, hint = retired[key]
+            if value != default:
+                raise ConfigError(f"{source}: {key!r} is no longer a {cls.__name__} field: {hint}")
+            continue  # the old default: nothing to carry (configs saved by older versions)
         if key not in names:
             raise ConfigError(
                 f"{source}: unknown key {key!r} in [{cls.__name__}]; known: {sorted(names)}"
@@ -245,9 +251,9 @@ class RefineConfig:
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
-        downscale: image downscale factor applied on load.
         checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
-        seed: seed of view sampling and remeshing.
+        seed: seed of the per-step choice of training views (remeshing draws from
+            ``remesh.seed``; render noise from the step number).
         deterministic: run Dr.Jit single-threaded so that a run, and a run resumed from a
             checkpoint, repeat bit for bit (multi-threaded atomic gradient sums vary in
             their last bits). Costs speed on machines with many cores.
@@ -262,11 +268,15 @@ class RefineConfig:
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
-    downscale: float = 1.0
     checkpoint_every: int = 100
     seed: int = 0
     deterministic: bool = False
     render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
+    #: key -> (old default, where the setting went): older config files load while the
+    #: key holds its old default; any other value is an error that says where it went.
+    RETIRED: ClassVar[dict[str, tuple]] = {
+        "downscale": (1.0, "image downscale is an input setting: pass --downscale N"),
+    }
     remesh: RemeshConfig = dataclasses.field(default_factory=RemeshConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)

@@ -66,6 +66,17 @@ def test_config_toml_round_trip(tmp_path):
         config.load(RefineConfig, tmp_path / "bad.toml")
 
 
+def test_retired_downscale_key(tmp_path):
+    """Configs saved before downscale became an input setting still load (old default);
+    another value is an error that says where the setting went."""
+    (tmp_path / "old.toml").write_text("iterations = 7\ndownscale = 1.0\n")
+    assert config.load(RefineConfig, tmp_path / "old.toml").iterations == 7
+    assert not hasattr(RefineConfig(), "downscale")
+    (tmp_path / "old2.toml").write_text("downscale = 2.0\n")
+    with pytest.raises(ConfigError, match="old2.toml.*downscale.*--downscale"):
+        config.load(RefineConfig, tmp_path / "old2.toml")
+
+
 def test_refinement_improves_chamfer_and_psnr(loaded):
     from mitremesh.metrics import chamfer
     from mitremesh.optimize.refine import refine

@@ -47,24 +47,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def build_config(args):
     """InitConfig from ``--config`` (or defaults) with the command-line overrides applied."""
     from ..config import ConfigError, InitConfig, load
+    from ._options import apply_overrides
 
     cfg = load(InitConfig, args.config) if args.config else InitConfig()
     if args.resolution is not None:
         if args.resolution < 2:
             raise ConfigError(f"--resolution must be >= 2, got {args.resolution}")
         cfg.voxel_size = 1.0 / args.resolution
-    if args.truncation is not None:
-        cfg.truncation = args.truncation
     if args.bounds is not None:
         cfg.bounds = tuple(args.bounds)
-    if args.color is not None:
-        cfg.color = args.color
-    if args.keep_largest:
-        cfg.keep_largest = True
-    if args.min_component is not None:
-        cfg.min_component_fraction = args.min_component
-    if args.ray_distance:
-        cfg.depth_is_ray_distance = True
+    apply_overrides(cfg, args, [
+        ("truncation", "truncation"),
+        ("color", "color"),
+        ("keep_largest", "keep_largest"),
+        ("min_component", "min_component_fraction"),
+        ("ray_distance", "depth_is_ray_distance"),
+    ])  # fmt: skip
     return dataclasses.replace(cfg)
 
 

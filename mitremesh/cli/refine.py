@@ -24,12 +24,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--gaussians", type=Path, help="3DGS PLY for --init gaussians")
     src.add_argument("--depth", type=Path, help="depth-map folder for --init depth")
     src.add_argument("--gt", type=Path, help="ground-truth mesh: report Chamfer distances")
+    src.add_argument("--downscale", type=float, default=1.0, help="image downscale on load")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     cfg = p.add_argument_group("configuration")
     cfg.add_argument("--config", type=Path, help="TOML config (see config.toml of a run)")
     cfg.add_argument("--preset", default="synthetic", help="synthetic | dtu | dtc | fast")
     cfg.add_argument("--iterations", type=int, help="override the number of steps")
-    cfg.add_argument("--downscale", type=float, help="image downscale factor on load")
     cfg.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     cfg.add_argument(
         "--deterministic",
@@ -47,24 +47,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def build_config(args):
     from ..config import RefineConfig, load, preset
+    from ._options import apply_overrides
 
     cfg = load(RefineConfig, args.config) if args.config else preset(args.preset)
-    if args.iterations is not None:
-        cfg.iterations = args.iterations
-    if args.downscale is not None:
-        cfg.downscale = args.downscale
-    if args.deterministic:
-        cfg.deterministic = True
-    if args.no_rgb:
-        cfg.loss.w_rgb = 0.0
-    if args.no_geo:
-        cfg.loss.w_geo = 0.0
-    if args.no_telc:
-        cfg.remesh.use_density = False
-    if args.no_remesh:
-        cfg.remesh_every = 0
-    if args.no_flips:
-        cfg.remesh.flip_every = 0
+    apply_overrides(cfg, args, [
+        ("iterations", "iterations"),
+        ("deterministic", "deterministic"),
+        ("no_rgb", "loss.w_rgb", 0.0),
+        ("no_geo", "loss.w_geo", 0.0),
+        ("no_telc", "remesh.use_density", False),
+        ("no_remesh", "remesh_every", 0),
+        ("no_flips", "remesh.flip_every", 0),
+    ])  # fmt: skip
     return dataclasses.replace(cfg)
 
 
@@ -83,7 +77,7 @@ def run(args) -> int:
         init=args.init,
         gaussians=args.gaussians,
         depth=args.depth,
-        downscale=cfg.downscale,
+        downscale=args.downscale,
     )
     gt = load_mesh(args.gt) if args.gt else None
     summary = refine_to_folder(

@@ -110,19 +110,17 @@ class _Job:
 
 def _config(args):
     from ..config import RelightConfig, load
+    from ._options import apply_overrides
 
     cfg = load(RelightConfig, args.config) if args.config else RelightConfig()
-    for name in ("iterations", "estimate_iterations"):
-        if getattr(args, name) is not None:
-            setattr(cfg, name, getattr(args, name))
-    if args.spp is not None:
-        cfg.spp_render = args.spp
-    if args.rotation is not None:
-        cfg.envmap_rotation = args.rotation
-    if args.srgb:
-        cfg.photo_srgb = True
-    if args.convention is not None:
-        cfg.envmap_convention = args.convention
+    apply_overrides(cfg, args, [
+        ("iterations", "iterations"),
+        ("estimate_iterations", "estimate_iterations"),
+        ("spp", "spp_render"),
+        ("rotation", "envmap_rotation"),
+        ("srgb", "photo_srgb"),
+        ("convention", "envmap_convention"),
+    ])  # fmt: skip
     return cfg
 
 
