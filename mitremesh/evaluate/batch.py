@@ -248,6 +248,11 @@ def _tail(path: Path, lines: int = 8) -> str:
         return ""
 
 
+def _failed(status: dict, stage: str, rc: int, log_path: Path) -> dict:
+    """The status of a job whose ``stage`` exited with ``rc`` (``error``: the log's tail)."""
+    return {**status, "status": "failed", "stage": stage, "rc": rc, "error": _tail(log_path)}
+
+
 def run_job(job: Job | dict) -> dict:
     """Run one job (skipping it when finished); returns a JSON-ready status dict.
 
@@ -274,23 +279,11 @@ def run_job(job: Job | dict) -> dict:
         status["resumed"] = resume
         rc = _run(refine_command(job, resume), log_path)
         if rc != 0:
-            return {
-                **status,
-                "status": "failed",
-                "stage": "refine",
-                "rc": rc,
-                "error": _tail(log_path),
-            }
+            return _failed(status, "refine", rc, log_path)
     if job.eval:
         rc = _run(eval_command(job), log_path)
         if rc != 0:
-            return {
-                **status,
-                "status": "failed",
-                "stage": "eval",
-                "rc": rc,
-                "error": _tail(log_path),
-            }
+            return _failed(status, "eval", rc, log_path)
     return {**status, "status": "done", "seconds": time.perf_counter() - t0, **_summary(job)}
 
 

@@ -40,6 +40,14 @@ def _center(positions: np.ndarray, center) -> np.ndarray:
     return np.asarray(center, dtype=np.float64).reshape(3)
 
 
+def _extent(positions: np.ndarray, axis: int) -> tuple[float, float]:
+    """(lowest coordinate, span) of ``positions`` (V, 3) along ``axis`` (0, 0 when empty)."""
+    if not len(positions):
+        return 0.0, 0.0
+    lo = float(positions[:, axis].min())
+    return lo, float(positions[:, axis].max()) - lo
+
+
 def twist(
     positions: np.ndarray, angle_deg: float, axis: str | int = "z", center=None
 ) -> np.ndarray:
@@ -50,6 +58,9 @@ def twist(
 
     Args:
         positions: (V, 3).
+        angle_deg: the twist at the highest vertex, degrees.
+        axis: ``"x"``/``"y"``/``"z"`` or 0/1/2.
+        center: (3,) a point on the twist line, or None.
 
     Returns:
         (V, 3) twisted positions.
@@ -57,9 +68,8 @@ def twist(
     p = np.asarray(positions, dtype=np.float64)
     a = _axis(axis)
     b, c = (a + 1) % 3, (a + 2) % 3
-    t = p[:, a]
-    span = float(t.max() - t.min()) if len(t) else 0.0
-    frac = (t - t.min()) / span if span > 0 else np.zeros_like(t)
+    lo, span = _extent(p, a)
+    frac = (p[:, a] - lo) / span if span > 0 else np.zeros(len(p))
     theta = np.radians(angle_deg) * frac
     ctr = _center(p, center)
     u, v = p[:, b] - ctr[b], p[:, c] - ctr[c]
@@ -82,11 +92,8 @@ def bend(
     keeps its length; the lowest vertex along ``axis`` stays in place and the shape curves
     toward ``+toward`` (default: the next axis, x -> y -> z -> x).
 
-    Args:
-        positions: (V, 3).
-
     Returns:
-        (V, 3) bent positions.
+        (V, 3) bent positions of ``positions`` (V, 3).
     """
     p = np.asarray(positions, dtype=np.float64)
     a = _axis(axis)
@@ -94,8 +101,7 @@ def bend(
     if a == b:
         raise ValueError(f"bend: toward ({toward!r}) must differ from axis ({axis!r})")
     ctr = _center(p, center)
-    lo = float(p[:, a].min()) if len(p) else 0.0
-    span = float(p[:, a].max()) - lo if len(p) else 0.0
+    lo, span = _extent(p, a)
     if span <= 0 or angle_deg == 0:
         return p.copy()
     k = np.radians(angle_deg) / span  # curvature of the neutral line

@@ -89,6 +89,7 @@ class MeshRenderer:
         positions: np.ndarray,
         faces: np.ndarray,
         colors: np.ndarray | None = None,
+        *,
         requires_grad: bool = True,
     ) -> None:
         """Replace the mesh in place (sizes may change; rebuilds the BVH once).

@@ -216,6 +216,7 @@ class MeshScene:
         positions: np.ndarray,
         faces: np.ndarray,
         colors: np.ndarray | None = None,
+        *,
         requires_grad: bool = True,
     ) -> None:
         """Replace the mesh (any V, F); rebuilds the BVH.
