@@ -170,11 +170,10 @@ def test_numpy_layers_do_not_load_mitsuba(module):
 
 
 #: functions allowed over MAX_FUNCTION_LINES: the two lazy Mitsuba plugin factories (a
-#: class body that needs Mitsuba imported first) and, until its split lands, ``_refine``.
+#: class body that needs Mitsuba imported first).
 LONG_FUNCTIONS = {
     "render/integrator.py:_define_class",
     "render/gaussians.py:_volprim_depth_class",
-    "optimize/refine.py:_refine",
 }
 MAX_FUNCTION_LINES = 100
 
