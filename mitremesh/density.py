@@ -17,7 +17,8 @@ import numpy as np
 from .errors import InputError
 from .io.camera import Camera
 
-#: Rec. 709 luma weights used to turn RGB photos into grayscale.
+#: Rec. 709 luma weights used to turn RGB photos into grayscale: the primaries of sRGB and of
+#: Mitsuba's RGB variants (its luminance() uses the same weights). The one luma of the project.
 LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 _S = np.float32(np.sqrt(3.0) / 2.0)
 

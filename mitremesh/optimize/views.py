@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..density import density_map, sample_bilinear, vertex_density
+from ..density import density_map, sample_bilinear, to_gray, vertex_density
 from ..mesh import Mesh
 from ..render.renderer import MeshRenderer
 
@@ -54,12 +54,11 @@ def estimate_colors(renderer: MeshRenderer, capture, view_ids, positions: np.nda
 
 
 def density_maps(capture, view_ids) -> dict[int, np.ndarray]:
-    """TELC density map (H, W) of every view's photo (grayscale, masked)."""
-    luma = np.array([0.299, 0.587, 0.114], np.float32)
+    """TELC density map (H, W) of every view's photo (grayscale by :func:`to_gray`, masked)."""
     out = {}
     for i in view_ids:
         view = capture.views[int(i)]
-        out[int(i)] = density_map(view.image.astype(np.float32) @ luma, view.mask)
+        out[int(i)] = density_map(to_gray(view.image), view.mask)
     return out
 
 
