@@ -3,6 +3,8 @@ quaternion <-> rotation matrix."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
@@ -40,8 +42,71 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.where(norm > 1e-20, vn / np.maximum(norm, 1e-20), 0.0)
 
 
+@dataclass(frozen=True)
+class EdgeTable:
+    """Unique undirected edges of (F, 3) faces and the maps between edges and half-edges.
+
+    Half-edge ``h = 3 f + i`` of face ``f`` runs from corner ``i`` to corner ``(i + 1) % 3``.
+
+    Attributes:
+        edges: (E, 2) int64, ``edges[:, 0] < edges[:, 1]``, sorted by key (column-major).
+        keys: (E,) int64 sorted undirected keys ``e0 * max(V, 1) + e1``.
+        face_edges: (F, 3) int64 edge of half-edge ``i`` of each face.
+        halves: (E, 2) int64 the first two half-edges of each edge (-1 where missing).
+        count: (E,) int64 number of faces on each edge (1 boundary, > 2 non-manifold).
+    """
+
+    edges: np.ndarray
+    keys: np.ndarray
+    face_edges: np.ndarray
+    halves: np.ndarray
+    count: np.ndarray
+
+
+def edge_table(faces: np.ndarray, num_vertices: int) -> EdgeTable:
+    """The :class:`EdgeTable` of ``faces`` (F, 3) int64 with indices in [0, num_vertices).
+
+    One sort of the 3F undirected half-edge keys groups the half-edges of each edge, which
+    gives every map without Python loops.
+    """
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    V = max(int(num_vertices), 1)  # noqa: N806
+    H = faces.size  # noqa: N806 - number of half-edges, 3F
+    src = faces.ravel()  # (3F,) start of half-edge h
+    dst = np.empty_like(faces)
+    dst[:, :2] = faces[:, 1:]
+    dst[:, 2] = faces[:, 0]
+    dst = dst.ravel()  # (3F,) end of half-edge h
+    lo = np.minimum(src, dst)
+    key = lo * V
+    key += src
+    key += dst
+    key -= lo  # (3F,) undirected key lo * V + hi
+    order = np.argsort(key)  # (3F,) half-edges grouped by edge
+    skey = key[order]
+    start = np.empty(H, dtype=bool)
+    start[:1] = True
+    np.not_equal(skey[1:], skey[:-1], out=start[1:])
+    first = np.flatnonzero(start)  # (E,) position of each edge's first half-edge
+    count = np.diff(first, append=H)  # (E,)
+    group = np.cumsum(start, dtype=np.int64 if H >= 2**31 else np.int32)
+    group -= 1  # (3F,) edge id of each sorted half-edge
+    face_edges = np.empty(H, dtype=np.int64)
+    face_edges[order] = group
+    halves = np.empty((len(first), 2), dtype=np.int64)
+    halves[:, 0] = order[first]
+    second = order[np.minimum(first + 1, max(H - 1, 0))]
+    halves[:, 1] = np.where(count >= 2, second, -1)
+    keys = skey[first]
+    # (E, 2), e0 < e1, column-major so that edges[:, 0] and edges[:, 1] are contiguous
+    edges = np.empty((2, len(first)), dtype=np.int64).T
+    edges[:, 0] = lo[halves[:, 0]]
+    edges[:, 1] = keys - edges[:, 0] * V
+    return EdgeTable(edges, keys, face_edges.reshape(-1, 3), halves, count)
+
+
 def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unique undirected edges.
+    """Unique undirected edges (see :func:`edge_table`).
 
     Returns:
         edges: (E, 2) int64 with edges[:, 0] < edges[:, 1].
@@ -49,13 +114,8 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             (i + 1) % 3 of face f.
     """
     f = np.asarray(faces, dtype=np.int64)
-    half = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)  # (3F, 2)
-    half = np.sort(half, axis=1)
-    n = int(f.max()) + 1 if f.size else 1
-    key = half[:, 0] * n + half[:, 1]
-    ukey, inverse = np.unique(key, return_inverse=True)
-    edges = np.stack([ukey // n, ukey % n], axis=1)
-    return edges, inverse.reshape(-1, 3)
+    t = edge_table(f, int(f.max()) + 1 if f.size else 1)
+    return t.edges, t.face_edges
 
 
 def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:

@@ -1,8 +1,9 @@
 """Edge topology of a triangle mesh: unique edges, face<->edge maps, boundary detection.
 
 Half-edge ``h = 3 f + i`` of face ``f`` runs from corner ``i`` to corner ``(i + 1) % 3``;
-its opposite vertex is corner ``(i + 2) % 3``. One sort of the 3F undirected half-edge keys
-groups the half-edges of each edge, which gives every map below without Python loops.
+its opposite vertex is corner ``(i + 2) % 3``. The edge maps are
+:func:`mitremesh.geometry.edge_table`'s; this module adds valences, boundary flags and
+queries on them.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..geometry import edge_table
 
 _OPP = np.array([2, -1, -1], dtype=np.int64)  # half-edge h -> h + _OPP[h % 3] is opposite
 
@@ -125,37 +128,8 @@ def build_topology(faces: np.ndarray, num_vertices: int | None = None) -> Topolo
     V = nv if num_vertices is None else int(num_vertices)  # noqa: N806
     if faces.size and (faces.min() < 0 or nv > V):
         raise ValueError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {nv - 1}]")
-    H = faces.size  # noqa: N806 - number of half-edges, 3F
-    src = faces.ravel()  # (3F,) start of half-edge h
-    dst = np.empty_like(faces)
-    dst[:, :2] = faces[:, 1:]
-    dst[:, 2] = faces[:, 0]
-    dst = dst.ravel()  # (3F,) end of half-edge h
-    lo = np.minimum(src, dst)
-    key = lo * max(V, 1)
-    key += src
-    key += dst
-    key -= lo  # (3F,) undirected key lo * V + hi
-    order = np.argsort(key)  # (3F,) half-edges grouped by edge
-    skey = key[order]
-    start = np.empty(H, dtype=bool)
-    start[:1] = True
-    np.not_equal(skey[1:], skey[:-1], out=start[1:])
-    first = np.flatnonzero(start)  # (E,) position of each edge's first half-edge
-    count = np.diff(first, append=H)  # (E,)
-    group = np.cumsum(start, dtype=np.int64 if H >= 2**31 else np.int32)
-    group -= 1  # (3F,) edge id of each sorted half-edge
-    face_edges = np.empty(H, dtype=np.int64)
-    face_edges[order] = group
-    halves = np.empty((len(first), 2), dtype=np.int64)
-    halves[:, 0] = order[first]
-    second = order[np.minimum(first + 1, max(H - 1, 0))]
-    halves[:, 1] = np.where(count >= 2, second, -1)
-    keys = skey[first]
-    # (E, 2), e0 < e1, column-major so that edges[:, 0] and edges[:, 1] are contiguous
-    edges = np.empty((2, len(first)), dtype=np.int64).T
-    edges[:, 0] = lo[halves[:, 0]]
-    edges[:, 1] = keys - edges[:, 0] * max(V, 1)
+    table = edge_table(faces, V)
+    edges, count = table.edges, table.count
     valence = np.bincount(edges[:, 0], minlength=V) + np.bincount(edges[:, 1], minlength=V)
     boundary_vertex = np.zeros(V, dtype=bool)
     border = np.flatnonzero(count == 1)
@@ -165,9 +139,9 @@ def build_topology(faces: np.ndarray, num_vertices: int | None = None) -> Topolo
         faces=faces,
         num_vertices=V,
         edges=edges,
-        keys=keys,
-        face_edges=face_edges.reshape(-1, 3),
-        edge_halves=halves,
+        keys=table.keys,
+        face_edges=table.face_edges,
+        edge_halves=table.halves,
         edge_count=count,
         valence=valence,
         boundary_vertex=boundary_vertex,

@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import backend
 from ..backend import keys
-from ..geometry import unique_edges
+from ..geometry import edge_table
 
 log = logging.getLogger(__name__)
 
@@ -101,21 +101,16 @@ def silhouette_edge_table(faces: np.ndarray) -> np.ndarray:
         NO_FACE on boundary and non-manifold edges) and 3 * f0 + (corner of v0 in f0).
     """
     f = np.asarray(faces, dtype=np.int64)
-    _, face_edges = unique_edges(f)
-    e_of_h = face_edges.ravel()  # (3F,) edge of half-edge h = 3 * face + corner
-    n_e = int(e_of_h.max()) + 1
-    order = np.argsort(e_of_h, kind="stable")
-    first = np.searchsorted(e_of_h[order], np.arange(n_e))
-    count = np.bincount(e_of_h, minlength=n_e)
-    h0 = order[first]
-    h1 = order[np.minimum(first + 1, len(order) - 1)]
+    edges = edge_table(f, int(f.max()) + 1 if f.size else 1)
+    n_e = len(edges.count)
+    h0, h1 = edges.halves[:, 0], np.maximum(edges.halves[:, 1], 0)
     f0, c0 = np.divmod(h0, 3)
     f1, c1 = np.divmod(h1, 3)
     table = np.empty((5, n_e), np.uint32)
     table[0] = f[f0, c0]
     table[1] = f[f0, (c0 + 1) % 3]
     table[2] = f[f0, (c0 + 2) % 3]
-    table[3] = np.where(count == 2, f[f1, (c1 + 2) % 3], NO_FACE)
+    table[3] = np.where(edges.count == 2, f[f1, (c1 + 2) % 3], NO_FACE)
     table[4] = h0
     return table
 
