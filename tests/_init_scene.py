@@ -45,7 +45,7 @@ def gt_mesh(kind: str) -> Mesh:
 
 def make_views(mesh: Mesh, n_views: int = 12, res: int = 64, seed: int = 0):
     """Cameras, ray-cast z-depth, masks and images coloured by :func:`color_field`."""
-    from mitremesh.init.raycast import MeshRaycaster
+    from mitremesh.render.raycast import MeshRaycaster
 
     cams = orbit_cameras(n_views, 2.6, res, res, fov_deg=45.0, center=CENTER, seed=seed)
     rc = MeshRaycaster(mesh.positions, mesh.faces)

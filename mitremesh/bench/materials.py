@@ -29,6 +29,7 @@ from ..relight.r3dg import (
     logit,
 )
 from ..relight.scene import Envmap, MaterialScene, attribute_maps
+from ..render.raycast import MeshRaycaster
 
 
 @dataclass
@@ -65,12 +66,13 @@ def render_views(
         from a ray cast of the mesh.
     """
     scene = MaterialScene(mesh, envmap, max_depth, variant)
+    rc = MeshRaycaster(mesh.positions, mesh.faces)
     out = []
     for i, cam in enumerate(cameras):
         img = scene.render(cam, spp=spp, seed=seed + 7919 * i)
         if clip:
             img = np.clip(img, 0.0, 1.0)
-        mask, _, _ = attribute_maps(mesh, cam, ())
+        mask, _, _ = attribute_maps(mesh, cam, (), rc)
         out.append(PhotoView(cam.name or f"view_{i:03d}", cam, img, mask))
     return out
 

@@ -13,13 +13,13 @@ import logging
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import ndimage
 from tqdm import tqdm
 
 from ..config import InitConfig
 from ..density import sample_bilinear_xy
 from ..errors import InputError
 from ..io.camera import Camera
+from ..io.images import mask_signed_distance
 from ..mesh import Mesh
 from .extract import clean_mesh, extract_surface
 from .grid import (
@@ -34,23 +34,6 @@ log = logging.getLogger(__name__)
 
 #: Field value of voxels seen by too few views (clearly outside).
 OUTSIDE = np.float32(-1e3)
-
-
-def mask_signed_distance(mask: np.ndarray, clamp: float = 64.0) -> np.ndarray:
-    """(H, W) float32 signed distance to the mask boundary in pixels (positive inside).
-
-    The boundary lies half a pixel beyond the outermost mask pixel centres; values are
-    clamped to ±``clamp``.
-    """
-    m = np.asarray(mask).astype(bool)
-    if m.all():
-        return np.full(m.shape, clamp, dtype=np.float32)
-    if not m.any():
-        return np.full(m.shape, -clamp, dtype=np.float32)
-    inside = ndimage.distance_transform_edt(m)
-    outside = ndimage.distance_transform_edt(~m)
-    sd = np.where(m, inside - 0.5, 0.5 - outside)
-    return np.clip(sd, -clamp, clamp).astype(np.float32)
 
 
 def carve(

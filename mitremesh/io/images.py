@@ -286,3 +286,22 @@ def write_image(path: str | os.PathLike, image: np.ndarray, bits: int = 8) -> No
 def write_mask(path: str | os.PathLike, mask: np.ndarray) -> None:
     """Write an (H, W) bool mask as an 8-bit 0/255 PNG."""
     write_image(path, np.asarray(mask, dtype=bool).astype(np.uint8) * 255)
+
+
+def mask_signed_distance(mask: np.ndarray, clamp: float = 64.0) -> np.ndarray:
+    """(H, W) float32 signed distance to the mask boundary in pixels (positive inside).
+
+    The boundary lies half a pixel beyond the outermost mask pixel centres; values are
+    clamped to ±``clamp``.
+    """
+    m = np.asarray(mask).astype(bool)
+    if m.all():
+        return np.full(m.shape, clamp, dtype=np.float32)
+    if not m.any():
+        return np.full(m.shape, -clamp, dtype=np.float32)
+    from scipy import ndimage
+
+    inside = ndimage.distance_transform_edt(m)
+    outside = ndimage.distance_transform_edt(~m)
+    sd = np.where(m, inside - 0.5, 0.5 - outside)
+    return np.clip(sd, -clamp, clamp).astype(np.float32)

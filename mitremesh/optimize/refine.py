@@ -87,7 +87,7 @@ def prepare_initial(capture, mesh: Mesh, renderer: MeshRenderer, train_ids) -> M
         renderer.set_mesh(
             mesh.positions, mesh.faces, np.full((mesh.V, 3), 0.5), requires_grad=False
         )
-        mesh.set_attr("color", estimate_colors(renderer, capture, train_ids, mesh.positions))
+        mesh.set_attr("color", estimate_colors(renderer, capture, train_ids, mesh))
     return mesh
 
 

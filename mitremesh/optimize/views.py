@@ -1,7 +1,8 @@
 """Per-view quantities the refinement needs once or per remesh phase.
 
 - pseudo-GT depth/normal maps of the initial mesh (rendered once per view),
-- vertex colours for a mesh that has none (visibility-aware average of the photos),
+- vertex colours for a mesh that has none and per-vertex view counts (the one visibility
+  rule of :mod:`mitremesh.render.photo_colors`),
 - per-vertex texture density for TELC (density maps back-projected over visible views).
 """
 
@@ -9,8 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..density import density_map, sample_bilinear, to_gray, vertex_density
+from ..density import density_map, to_gray, vertex_density
 from ..mesh import Mesh
+from ..render.photo_colors import fill_unseen, photo_colors
 from ..render.renderer import MeshRenderer
 
 
@@ -27,30 +29,41 @@ def render_pseudo_gt(
     return out
 
 
-def estimate_colors(renderer: MeshRenderer, capture, view_ids, positions: np.ndarray) -> np.ndarray:
-    """(V, 3) mean photo colour over the views where each vertex is visible (inside masks).
+def view_counts(
+    renderer: MeshRenderer, capture, view_ids, mesh: Mesh
+) -> tuple[np.ndarray, np.ndarray]:
+    """Photo colours and view counts of ``mesh`` under the one visibility rule.
 
-    The renderer must hold the mesh whose vertices are ``positions`` (V, 3). Vertices seen
-    by no view get the mean colour of all vertices that were seen.
+    The renderer must hold ``mesh`` (its occlusion test is
+    :meth:`MeshRenderer.visibility`).
+
+    Returns:
+        colors: (V, 3) float64, NaN where no view in ``view_ids`` sees the vertex;
+        seen: (V,) int64 number of those views that see each vertex.
     """
-    acc = np.zeros((len(positions), 3))
-    cnt = np.zeros(len(positions))
-    for i in view_ids:
-        view = capture.views[int(i)]
-        vis = renderer.visibility(int(i))
-        uv, _ = view.camera.project(positions[vis])
-        col = sample_bilinear(view.image.astype(np.float64), uv)
-        ok = np.ones(len(uv), bool)
-        if view.mask is not None:
-            ok = sample_bilinear(view.mask.astype(np.float64), uv) > 0.5
-        idx = np.flatnonzero(vis)[ok]
-        acc[idx] += col[ok]
-        cnt[idx] += 1
-    seen = cnt > 0
-    out = np.empty_like(acc)
-    out[seen] = acc[seen] / cnt[seen, None]
-    out[~seen] = out[seen].mean(axis=0) if seen.any() else 0.5
-    return np.clip(out, 0.0, 1.0)
+    ids = [int(i) for i in view_ids]
+    views = [capture.views[i] for i in ids]
+
+    def visible(k: int, idx: np.ndarray) -> np.ndarray:
+        return renderer.visibility(ids[k])[idx]
+
+    return photo_colors(
+        mesh.positions,
+        mesh.faces,
+        [v.camera for v in views],
+        [v.image for v in views],
+        [v.mask for v in views],
+        visible,
+    )
+
+
+def estimate_colors(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> np.ndarray:
+    """(V, 3) photo colours of ``mesh`` (held by the renderer) over the views ``view_ids``.
+
+    Vertices seen by no view get the mean colour of the seen ones (grey when none is seen).
+    """
+    colors, seen = view_counts(renderer, capture, view_ids, mesh)
+    return fill_unseen(colors, seen, None if seen.any() else 0.5)
 
 
 def density_maps(capture, view_ids) -> dict[int, np.ndarray]:

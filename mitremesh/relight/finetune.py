@@ -32,8 +32,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import RelightConfig
-from ..geometry import bbox_diagonal, uniform_laplacian
+from ..geometry import uniform_laplacian, vertex_normals
 from ..mesh import Mesh
+from ..render.photo_colors import fill_unseen, photo_colors
+from ..render.raycast import MeshRaycaster
 from .scene import MI_ATTRS, Envmap, MaterialScene, attribute_maps, material_arrays
 
 log = logging.getLogger(__name__)
@@ -73,50 +75,49 @@ def _check_views(views: Sequence, where: str) -> None:
             )
 
 
-def _photo_targets(mesh: Mesh, views: Sequence, srgb: bool) -> list[tuple[np.ndarray, np.ndarray]]:
+def _photo_targets(
+    mesh: Mesh, views: Sequence, srgb: bool, raycaster: MeshRaycaster | None = None
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per view (image (H,W,3) linear float32, weights (H,W,1) float32 in {0,1})."""
+    rc = raycaster or MeshRaycaster(mesh.positions, mesh.faces)
     out = []
     for v in views:
         img = np.asarray(v.image, dtype=np.float64)[..., :3]
         if srgb:
             img = srgb_to_linear(img)
-        hit, _, _ = attribute_maps(mesh, v.camera, ())
+        hit, _, _ = attribute_maps(mesh, v.camera, (), rc)
         mask = hit if v.mask is None else (np.asarray(v.mask, dtype=bool) & hit)
         out.append((img.astype(np.float32), mask[..., None].astype(np.float32)))
     return out
 
 
 def colors_from_photos(mesh: Mesh, views: Sequence, srgb: bool = False) -> np.ndarray:
-    """(V, 3) mean photo colour at each vertex over the views where it is visible.
+    """(V, 3) photo colour of each vertex (linear when ``srgb``), by the one visibility rule
+    of :mod:`mitremesh.render.photo_colors`; vertices seen by no view get the mean colour of
+    the seen ones.
 
-    Visibility: the vertex projects inside the image (and the mask) and its depth matches
-    the ray-cast depth at that pixel within 1% of the bounding-box diagonal. Vertices seen
-    by no view get the mean colour of the seen ones.
+    Raises:
+        ValueError: no vertex is visible in any photo.
     """
-    tol = 0.01 * bbox_diagonal(mesh.positions)
-    acc = np.zeros((mesh.V, 3))
-    cnt = np.zeros(mesh.V)
-    for v in views:
-        cam = v.camera
-        hit, _, depth = attribute_maps(mesh, cam, ())
-        uv, z = cam.project(mesh.positions)
-        i = np.floor(uv[:, 0]).astype(np.int64)
-        j = np.floor(uv[:, 1]).astype(np.int64)
-        inside = (i >= 0) & (i < cam.width) & (j >= 0) & (j < cam.height) & (z > 0)
-        ic, jc = np.clip(i, 0, cam.width - 1), np.clip(j, 0, cam.height - 1)
-        ok = inside & hit[jc, ic] & (np.abs(depth[jc, ic] - z) < tol)
-        if v.mask is not None:
-            ok &= np.asarray(v.mask, dtype=bool)[jc, ic]
-        img = np.asarray(v.image, dtype=np.float64)[..., :3]
-        if srgb:
-            img = srgb_to_linear(img)
-        acc[ok] += img[jc[ok], ic[ok]]
-        cnt[ok] += 1
-    seen = cnt > 0
+    rc = MeshRaycaster(mesh.positions, mesh.faces)
+    nrm = vertex_normals(mesh.positions, mesh.faces)
+    cams = [v.camera for v in views]
+
+    def visible(k: int, idx: np.ndarray) -> np.ndarray:
+        return rc.visible(mesh.positions[idx], cams[k], nrm[idx])
+
+    colors, seen = photo_colors(
+        mesh.positions,
+        mesh.faces,
+        cams,
+        [v.image for v in views],
+        [v.mask for v in views],
+        visible,
+        transfer=srgb_to_linear if srgb else None,
+    )
     if not seen.any():
         raise ValueError("colors_from_photos: no vertex is visible in any photo")
-    col = np.where(seen[:, None], acc / np.maximum(cnt, 1)[:, None], acc[seen].sum(0) / cnt.sum())
-    return np.clip(col, 0, 1)
+    return fill_unseen(colors, seen)
 
 
 def _ranges(cfg: RelightConfig) -> dict[str, tuple[float, float]]:

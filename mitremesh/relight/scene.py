@@ -25,6 +25,7 @@ from ..backend import keys
 from ..io.camera import Camera
 from ..mesh import Mesh
 from ..procedural.sky import sky_envmap
+from ..render.raycast import MeshRaycaster
 from ..render.sensors import sensor_dict
 
 log = logging.getLogger(__name__)
@@ -237,9 +238,16 @@ class MaterialScene:
 
 
 def attribute_maps(
-    mesh: Mesh, cam: Camera, names: tuple[str, ...] = ("base_color", "roughness")
+    mesh: Mesh,
+    cam: Camera,
+    names: tuple[str, ...] = ("base_color", "roughness"),
+    raycaster: MeshRaycaster | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Ray-cast pixel centres and interpolate per-vertex attributes (no shading).
+
+    Args:
+        raycaster: a :class:`~mitremesh.render.raycast.MeshRaycaster` of ``mesh``, to reuse
+            one BVH over many cameras (built here when None).
 
     Returns:
         mask: (H, W) bool, pixels that hit the mesh;
@@ -247,28 +255,14 @@ def attribute_maps(
             (0 where nothing is hit);
         depth: (H, W) camera-space z (0 where nothing is hit).
     """
-    mi = backend.ensure()
-    m = mi.Mesh("raycast", mesh.V, mesh.F)
-    params = mi.traverse(m)
-    params[keys.VERTEX_POSITIONS] = mi.Float(mesh.positions.astype(np.float32).ravel())
-    params[keys.FACES] = mi.UInt32(mesh.faces.astype(np.uint32).ravel())
-    params.update()
-    scene = mi.load_dict({"type": "scene", "m": m})
-    o, d = cam.pixel_rays()
-    ray = mi.Ray3f(mi.Point3f(*o.T.astype(np.float32)), mi.Vector3f(*d.T.astype(np.float32)))
-    pi = scene.ray_intersect_preliminary(ray)
-    valid = np.asarray(pi.is_valid())  # sync
-    prim = np.where(valid, np.asarray(pi.prim_index), 0).astype(np.int64)
-    uv = np.where(valid[:, None], np.asarray(pi.prim_uv).T, 0.0)  # (N, 2)
-    t = np.where(valid, np.asarray(pi.t), 0.0)
-    bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)  # (N, 3)
-    corners = mesh.faces[prim]  # (N, 3)
-    h, w = cam.height, cam.width
+    rc = raycaster or MeshRaycaster(mesh.positions, mesh.faces)
+    prim, uv, depth = rc.pixel_hits(cam)  # (H, W), (H, W, 2), (H, W)
+    valid = prim >= 0
+    bary = np.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], axis=-1)
+    corners = mesh.faces[np.maximum(prim, 0)]  # (H, W, 3)
     maps = {}
     for name in names:
         a = mesh.attrs[name]
-        v = np.einsum("nk,nkc->nc", bary, a[corners])
-        maps[name] = np.where(valid[:, None], v, 0.0).reshape(h, w, a.shape[1])
-    zdir = cam.forward
-    depth = np.where(valid, t * (d @ zdir), 0.0).reshape(h, w)
-    return valid.reshape(h, w), maps, depth
+        v = np.einsum("hwk,hwkc->hwc", bary.astype(np.float64), a[corners])
+        maps[name] = np.where(valid[..., None], v, 0.0)
+    return valid, maps, depth

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..io.camera import Camera
+from .raycast import first_hits
 from .scene import MeshScene, to_drjit
 
 #: Occlusion rays stop this fraction of the camera-vertex distance before the vertex, so
@@ -39,15 +40,8 @@ def triangle_ids(scene, sensor, camera: Camera) -> tuple[np.ndarray, np.ndarray]
         x = idx - y * w
         uv = mi.Point2f((mi.Float(x) + 0.5) / w, (mi.Float(y) + 0.5) / h)
         ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5))
-        pi = scene.ray_intersect_preliminary(ray, coherent=True)
-        valid = pi.is_valid()
-        prim = dr.select(valid, mi.Int32(pi.prim_index), -1)
-        b1 = dr.select(valid, pi.prim_uv.x, 0.0)
-        b2 = dr.select(valid, pi.prim_uv.y, 0.0)
-        dr.eval(prim, b1, b2)  # sync
-    ids = prim.numpy().astype(np.int64).reshape(h, w)
-    bary = np.stack([b1.numpy(), b2.numpy()], axis=-1).reshape(h, w, 2)
-    return ids, bary
+    prim, bary, _ = first_hits(scene, ray)
+    return prim.reshape(h, w), bary.reshape(h, w, 2)
 
 
 def vertex_visibility(mesh: MeshScene, camera: Camera, eps: float = VISIBILITY_EPS) -> np.ndarray:
