@@ -138,6 +138,7 @@ def refine_to_folder(
         "seconds": result.stats["seconds"]["total"],
         "seconds_split": result.stats["seconds"],
         "test_views": test_ids,
+        "coverage": result.stats.get("coverage", {}),
     }
     if "psnr_masked" in m_init:
         summary.update(

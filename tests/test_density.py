@@ -140,3 +140,15 @@ def test_telc_refines_across_colour_boundaries(use_density):
         assert near < 0.5 * far
     else:
         assert 0.7 * far < near < 1.4 * far
+
+
+def test_coverage_counts():
+    from mitremesh.render.photo_colors import coverage, fill_unseen
+
+    seen = np.array([0, 1, 2, 0, 5])
+    c = coverage(seen)
+    assert (c["unseen"], c["seen_once"], c["vertices"]) == (2, 1, 5)
+    assert c["unseen_fraction"] == 0.4 and c["below_two_fraction"] == 0.6
+    cols = np.array([[np.nan] * 3, [0.2] * 3, [0.4] * 3, [np.nan] * 3, [0.6] * 3])
+    np.testing.assert_allclose(fill_unseen(cols, seen)[[0, 3]], 0.4)
+    np.testing.assert_allclose(fill_unseen(cols, seen, 0.5)[0], 0.5)

@@ -297,3 +297,27 @@ def test_colours_of_an_uncoloured_mesh_come_from_the_photos(loaded):
     const = np.abs(gt.attrs["color"].mean(0) - gt.attrs["color"]).mean()
     # 64² photos of a 20k-vertex mesh: pixel footprints span several vertices
     assert err < 0.1 and err < 0.5 * const, (err, const)
+
+
+def test_vertices_no_view_sees_keep_their_initial_colours(loaded, caplog):
+    """Two training views leave part of the band unseen: counted, warned, not recoloured."""
+    import dataclasses
+
+    from mitremesh.optimize.refine import VIEWS_SEEN, refine
+
+    cap, init, _, renderer = loaded
+    few = dataclasses.replace(cap, train_ids=list(cap.train_ids[:2]))
+    cfg = _small_cfg(4)
+    cfg.remesh_every = 0
+    cfg.loss.w_geo = 0.0
+    with caplog.at_level("WARNING"):
+        res = refine(few, init, cfg, progress=False, renderer=renderer)
+    cover = res.stats["coverage"]
+    assert cover["vertices"] == init.V and 0 < cover["unseen"] < init.V
+    assert cover["below_two_fraction"] >= cover["unseen_fraction"] > 0
+    assert any("seen by no training view" in r.message for r in caplog.records)
+    unseen = res.mesh.attrs[VIEWS_SEEN][:, 0] == 0
+    assert unseen.sum() == cover["unseen"]
+    before, after = res.initial.attrs["color"], res.mesh.attrs["color"]
+    np.testing.assert_array_equal(after[unseen], before[unseen])
+    assert np.abs(after[~unseen] - before[~unseen]).max() > 0

@@ -112,7 +112,9 @@ def evaluate_mesh(
             result["geometry"][key] = geo
     if stats is not None:
         result["refine"] = {
-            k: stats[k] for k in ("seconds", "final_vertices", "final_faces") if k in stats
+            k: stats[k]
+            for k in ("seconds", "final_vertices", "final_faces", "coverage")
+            if k in stats
         }
         if "summary" in stats:
             result["refine"]["summary"] = stats["summary"]
@@ -193,6 +195,12 @@ def _page(capture, result: dict, renders: dict, stats: dict, cfg: EvalConfig) ->
     if "refine" in result and "seconds" in result["refine"]:
         sec = result["refine"]["seconds"]
         meta["refinement time"] = f"{sec.get('total', float('nan')):.1f} s"
+    cover = result.get("refine", {}).get("coverage")
+    if cover:
+        meta["initial vertices seen by no training view"] = (
+            f"{cover['unseen']} of {cover['vertices']} ({100 * cover['unseen_fraction']:.1f} %; "
+            f"{100 * cover['below_two_fraction']:.1f} % by fewer than two)"
+        )
     plots = {"loss terms per step": report.loss_plot(stats)}
     plots["vertex count per step"] = report.vertex_plot(stats)
     details = {"eval": dataclasses.asdict(cfg)}

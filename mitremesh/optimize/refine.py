@@ -26,11 +26,20 @@ from .interrupt import DeferInterrupt
 from .losses import masked_l1, rgb_loss
 from .optimizer import AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
-from .views import density_maps, estimate_colors, render_pseudo_gt, vertex_texture_density
+from .views import (
+    density_maps,
+    estimate_colors,
+    render_pseudo_gt,
+    vertex_texture_density,
+    view_coverage,
+)
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.npz"
+#: per-vertex column: training views that saw the vertex on the initial mesh (carried by
+#: remeshing with the mean rule); colours of vertices at 0 get no updates.
+VIEWS_SEEN = "views_seen"
 
 
 @dataclass
@@ -143,6 +152,8 @@ class _Run:
     masks: dict = field(default_factory=dict)
     rgb_masks: dict = field(default_factory=dict)
     nonfinite_start: tuple[int, int] = (0, 0)  # renderer's dropped-row counts at the start
+    seen: np.ndarray | None = None  # (V,) training views that see each initial vertex
+    coverage: dict = field(default_factory=dict)  # photo_colors.coverage of ``seen``
 
     @property
     def use_density(self) -> bool:
@@ -174,6 +185,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     renderer = renderer or MeshRenderer(cams, cfg.render)
     with timer("setup"):
         initial = prepare_initial(capture, mesh, renderer, train_ids)
+        seen, cover = view_coverage(renderer, capture, train_ids, initial)
         diag = bbox_diagonal(initial.positions)
         lo_lim, hi_lim = (float(x) * diag for x in cfg.edge_limits)
         if cfg.min_edge_pixels > 0:
@@ -203,6 +215,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     run.masks = {i: capture.views[i].mask for i in train_ids}
     run.rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in run.masks.items()}
     run.nonfinite_start = tuple(renderer.scene.nonfinite_rows)
+    run.seen, run.coverage = seen, cover
     return run
 
 
@@ -219,6 +232,7 @@ def _start(run: _Run, resume: bool) -> None:
         log.info("resuming from %s at step %d", run.ckpt_path, run.done)
     else:
         run.state = run.initial.copy()
+        run.state.set_attr(VIEWS_SEEN, run.seen[:, None].astype(np.float64))
         ref = (
             cfg.init_edge * run.diag
             if cfg.init_edge > 0
@@ -330,6 +344,9 @@ def _commit(run: _Run, d_pos: np.ndarray, d_col: np.ndarray, terms: dict) -> Non
         if cfg.optimize_positions:
             run.opt.step_positions(state, d_pos, run.reg.lap)
         if cfg.optimize_colors:
+            seen = state.attrs.get(VIEWS_SEEN)  # absent in checkpoints of older versions
+            if seen is not None:
+                d_col = np.where(seen > 0, d_col, 0.0)  # unseen: keep the initial colour
             run.opt.step_colors(state, d_col)
     terms["total"] = sum(v for k, v in terms.items() if k != "total")
     run.done += 1
@@ -374,6 +391,7 @@ def _finish(run: _Run) -> RefineResult:
     stats["seconds"]["total"] = run.timer.total()
     stats["final_vertices"] = state.V
     stats["final_faces"] = state.F
+    stats["coverage"] = run.coverage
     now = run.renderer.scene.nonfinite_rows
     counts = {
         "renderer_positions": now[0] - run.nonfinite_start[0],

@@ -8,12 +8,16 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..density import density_map, to_gray, vertex_density
 from ..mesh import Mesh
-from ..render.photo_colors import fill_unseen, photo_colors
+from ..render.photo_colors import coverage, fill_unseen, photo_colors
 from ..render.renderer import MeshRenderer
+
+log = logging.getLogger(__name__)
 
 
 def render_pseudo_gt(
@@ -55,6 +59,34 @@ def view_counts(
         [v.mask for v in views],
         visible,
     )
+
+
+def view_coverage(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> tuple[np.ndarray, dict]:
+    """How many of the views ``view_ids`` see each vertex of ``mesh`` (one visibility rule).
+
+    Loads ``mesh`` into the renderer (primal only) and warns when some vertices are seen
+    by no view: the photos cannot constrain their colours.
+
+    Returns:
+        seen: (V,) int64 view count per vertex;
+        summary: :func:`mitremesh.render.photo_colors.coverage` of ``seen`` (JSON-ready).
+    """
+    grey = np.full((mesh.V, 3), 0.5)
+    renderer.set_mesh(
+        mesh.positions, mesh.faces, mesh.attrs.get("color", grey), requires_grad=False
+    )
+    _, seen = view_counts(renderer, capture, view_ids, mesh)
+    summary = coverage(seen)
+    if summary["unseen"]:
+        log.warning(
+            "%d of %d vertices (%.1f%%) are seen by no training view and %.1f%% by fewer "
+            "than two; the unseen ones keep their initial colours",
+            summary["unseen"],
+            mesh.V,
+            100 * summary["unseen_fraction"],
+            100 * summary["below_two_fraction"],
+        )
+    return seen, summary
 
 
 def estimate_colors(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> np.ndarray:
