@@ -88,10 +88,9 @@ def test_shared_half_float_exr():
 
 
 def test_exr_without_backend_is_a_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(images, "_cv2_has_exr", lambda: False)
     monkeypatch.setattr(images, "_openexr", lambda: None)
     (tmp_path / "a.exr").write_bytes(b"\x76\x2f\x31\x01")
-    with pytest.raises(InputError, match=r"a\.exr: EXR needs OpenCV built with OpenEXR"):
+    with pytest.raises(InputError, match=r"a\.exr: EXR needs the 'openexr' package"):
         read_image(tmp_path / "a.exr")
     with pytest.raises(InputError, match="pip install openexr"):
         write_image(tmp_path / "b.exr", _rgb())

@@ -3,10 +3,10 @@
 Pixel values are returned as stored ("linear-as-stored"): 8-bit and 16-bit integers are
 divided by 255 and 65535, float EXR values are kept; no sRGB conversion is applied.
 
-EXR goes through OpenCV when its build has OpenEXR (``OPENCV_IO_ENABLE_OPENEXR`` is set
-before cv2 is imported) and otherwise through the ``openexr`` package (``pip install
-openexr``); when neither can handle EXR, reading or writing one raises :class:`InputError`
-saying so. Nothing falls back silently to another format.
+EXR goes through the ``openexr`` package (a dependency; ``pip install openexr``), the
+other formats through OpenCV. Importing this module changes no environment variable.
+Without ``openexr``, reading or writing an EXR raises :class:`InputError` saying so;
+nothing falls back silently to another format.
 """
 
 from __future__ import annotations
@@ -16,27 +16,18 @@ import os
 import tempfile
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..atomic import write_bytes_atomic
 from ..errors import FormatError, InputError
-
-os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # must precede the cv2 import
-import cv2  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr", ".tif", ".tiff", ".bmp")
 
 
-# -- EXR backends -------------------------------------------------------------------------
-def _cv2_has_exr() -> bool:
-    try:
-        return bool(cv2.haveImageWriter("x.exr"))
-    except cv2.error:  # pragma: no cover - very old OpenCV
-        return False
-
-
+# -- EXR ---------------------------------------------------------------------------------
 def _openexr():
     try:
         import OpenEXR  # type: ignore[import-not-found]
@@ -46,22 +37,15 @@ def _openexr():
 
 
 def exr_backend() -> str | None:
-    """``"cv2"``, ``"openexr"`` or None when this installation cannot read/write EXR."""
-    if _cv2_has_exr():
-        return "cv2"
-    if _openexr() is not None:
-        return "openexr"
-    return None
+    """``"openexr"``, or None when this installation cannot read/write EXR."""
+    return "openexr" if _openexr() is not None else None
 
 
-def _need_exr(path: Path) -> str:
-    backend = exr_backend()
-    if backend is None:
+def _need_exr(path: Path) -> None:
+    if exr_backend() is None:
         raise InputError(
-            f"{path}: EXR needs OpenCV built with OpenEXR or the 'openexr' package "
-            "(pip install openexr); neither is available"
+            f"{path}: EXR needs the 'openexr' package (pip install openexr), which is missing"
         )
-    return backend
 
 
 def _read_exr_openexr(path: Path) -> np.ndarray:
@@ -109,7 +93,8 @@ def read_raw(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "image file not found", str(path))
-    if path.suffix.lower() == ".exr" and _need_exr(path) == "openexr":
+    if path.suffix.lower() == ".exr":
+        _need_exr(path)
         return _read_exr_openexr(path)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -257,11 +242,10 @@ def write_image(path: str | os.PathLike, image: np.ndarray, bits: int = 8) -> No
         raise InputError(f"{path}: image must be (H, W), (H, W, 3) or (H, W, 4), got {image.shape}")
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".exr":
-        if _need_exr(path) == "openexr":
-            _write_exr_openexr(path, image)
-            return
-        data = image.astype(np.float32)
-    elif suffix in (".png", ".jpg", ".jpeg"):
+        _need_exr(path)
+        _write_exr_openexr(path, image)
+        return
+    if suffix in (".png", ".jpg", ".jpeg"):
         if suffix != ".png" and bits != 8:
             raise InputError(f"{path}: JPEG supports 8 bits only, got bits={bits}")
         if bits not in (8, 16):
