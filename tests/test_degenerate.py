@@ -100,10 +100,10 @@ def test_refine_runs_on_every_kind_of_init_mesh(mi, tmp_path):
     from mitremesh.config import InitConfig
     from mitremesh.gaussians.binding import bind_gaussians
     from mitremesh.init import initial_mesh
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.gaussian_ply import save_gaussians
     from mitremesh.io.meshes import load_mesh
     from mitremesh.optimize.refine import refine
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.renderer import MeshRenderer
     from mitremesh.scenegen import SceneConfig, make_scene
 
