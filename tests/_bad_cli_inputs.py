@@ -47,8 +47,8 @@ def make_tiny_scene(root: Path) -> Path:
 
 def write_dtu(scene: Path, out: Path, zero_view: int | None = None) -> Path:
     """The NeRF ``scene`` as a DTU/NeuS folder; ``world_mat_<zero_view>`` all zeros."""
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.images import write_image, write_mask
+    from mitremesh.pipeline import load_capture
 
     cap = load_capture(scene)
     arrays = {}
@@ -107,10 +107,10 @@ def _results(out: Path) -> list[Path]:
 
 def build_cases(tmp: Path) -> dict[str, Case]:
     """Write the inputs of every case into ``tmp``; name -> :class:`Case`."""
+    from mitremesh.bench.materials import analytic_materials, bumpy_sphere, synthetic_cloud
     from mitremesh.io.meshes import load_mesh, save_mesh
     from mitremesh.mesh import Mesh
-    from mitremesh.relight.r3dg import save_r3dg, synthetic_cloud
-    from mitremesh.relight.synthetic import analytic_materials, bumpy_sphere
+    from mitremesh.relight.r3dg import save_r3dg
 
     scene = make_tiny_scene(tmp / "scene")
     init = scene / "init.ply"

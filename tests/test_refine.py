@@ -25,8 +25,8 @@ def band_scene(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def loaded(band_scene, mi):
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.renderer import MeshRenderer
 
     out, meta = band_scene
@@ -64,6 +64,17 @@ def test_config_toml_round_trip(tmp_path):
     (tmp_path / "bad.toml").write_text("[loss]\nw_rgbb = 1.0\n")
     with pytest.raises(ConfigError, match="w_rgbb"):
         config.load(RefineConfig, tmp_path / "bad.toml")
+
+
+def test_retired_downscale_key(tmp_path):
+    """Configs saved before downscale became an input setting still load (old default);
+    another value is an error that says where the setting went."""
+    (tmp_path / "old.toml").write_text("iterations = 7\ndownscale = 1.0\n")
+    assert config.load(RefineConfig, tmp_path / "old.toml").iterations == 7
+    assert not hasattr(RefineConfig(), "downscale")
+    (tmp_path / "old2.toml").write_text("downscale = 2.0\n")
+    with pytest.raises(ConfigError, match="old2.toml.*downscale.*--downscale"):
+        config.load(RefineConfig, tmp_path / "old2.toml")
 
 
 def test_refinement_improves_chamfer_and_psnr(loaded):
@@ -286,3 +297,27 @@ def test_colours_of_an_uncoloured_mesh_come_from_the_photos(loaded):
     const = np.abs(gt.attrs["color"].mean(0) - gt.attrs["color"]).mean()
     # 64² photos of a 20k-vertex mesh: pixel footprints span several vertices
     assert err < 0.1 and err < 0.5 * const, (err, const)
+
+
+def test_vertices_no_view_sees_keep_their_initial_colours(loaded, caplog):
+    """Two training views leave part of the band unseen: counted, warned, not recoloured."""
+    import dataclasses
+
+    from mitremesh.optimize.refine import VIEWS_SEEN, refine
+
+    cap, init, _, renderer = loaded
+    few = dataclasses.replace(cap, train_ids=list(cap.train_ids[:2]))
+    cfg = _small_cfg(4)
+    cfg.remesh_every = 0
+    cfg.loss.w_geo = 0.0
+    with caplog.at_level("WARNING"):
+        res = refine(few, init, cfg, progress=False, renderer=renderer)
+    cover = res.stats["coverage"]
+    assert cover["vertices"] == init.V and 0 < cover["unseen"] < init.V
+    assert cover["below_two_fraction"] >= cover["unseen_fraction"] > 0
+    assert any("seen by no training view" in r.message for r in caplog.records)
+    unseen = res.mesh.attrs[VIEWS_SEEN][:, 0] == 0
+    assert unseen.sum() == cover["unseen"]
+    before, after = res.initial.attrs["color"], res.mesh.attrs["color"]
+    np.testing.assert_array_equal(after[unseen], before[unseen])
+    assert np.abs(after[~unseen] - before[~unseen]).max() > 0

@@ -56,11 +56,11 @@ def _scaled(cap, mesh, s: float):
 def test_refine_is_scale_invariant(mi, tmp_path):
     """World units × 0.1 and × 10: the same relative Chamfer distance and masked PSNR."""
     from mitremesh import config
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
     from mitremesh.metrics import chamfer
     from mitremesh.optimize.refine import refine
     from mitremesh.optimize.report import render_metrics
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.renderer import MeshRenderer
     from mitremesh.scenegen import SceneConfig, make_scene
 

@@ -47,24 +47,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def build_config(args):
     """InitConfig from ``--config`` (or defaults) with the command-line overrides applied."""
     from ..config import ConfigError, InitConfig, load
+    from ._options import apply_overrides
 
     cfg = load(InitConfig, args.config) if args.config else InitConfig()
     if args.resolution is not None:
         if args.resolution < 2:
             raise ConfigError(f"--resolution must be >= 2, got {args.resolution}")
         cfg.voxel_size = 1.0 / args.resolution
-    if args.truncation is not None:
-        cfg.truncation = args.truncation
     if args.bounds is not None:
         cfg.bounds = tuple(args.bounds)
-    if args.color is not None:
-        cfg.color = args.color
-    if args.keep_largest:
-        cfg.keep_largest = True
-    if args.min_component is not None:
-        cfg.min_component_fraction = args.min_component
-    if args.ray_distance:
-        cfg.depth_is_ray_distance = True
+    apply_overrides(cfg, args, [
+        ("truncation", "truncation"),
+        ("color", "color"),
+        ("keep_largest", "keep_largest"),
+        ("min_component", "min_component_fraction"),
+        ("ray_distance", "depth_is_ray_distance"),
+    ])  # fmt: skip
     return dataclasses.replace(cfg)
 
 
@@ -72,8 +70,8 @@ def run(args) -> int:
     from ..atomic import check_output_path
     from ..init import initial_mesh
     from ..init.initial import choose_method, mesh_summary
-    from ..io.capture import load_capture
     from ..io.meshes import save_mesh
+    from ..pipeline import load_capture
 
     cfg = build_config(args)
     inputs = [p for p in (args.capture, args.gaussians, args.depth) if p is not None]

@@ -13,12 +13,13 @@ import logging
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import ndimage
 from tqdm import tqdm
 
 from ..config import InitConfig
+from ..density import sample_bilinear_xy
 from ..errors import InputError
 from ..io.camera import Camera
+from ..io.images import mask_signed_distance
 from ..mesh import Mesh
 from .extract import clean_mesh, extract_surface
 from .grid import (
@@ -27,30 +28,12 @@ from .grid import (
     check_config,
     grid_for,
     project_slab,
-    sample_bilinear,
 )
 
 log = logging.getLogger(__name__)
 
 #: Field value of voxels seen by too few views (clearly outside).
 OUTSIDE = np.float32(-1e3)
-
-
-def mask_signed_distance(mask: np.ndarray, clamp: float = 64.0) -> np.ndarray:
-    """(H, W) float32 signed distance to the mask boundary in pixels (positive inside).
-
-    The boundary lies half a pixel beyond the outermost mask pixel centres; values are
-    clamped to ±``clamp``.
-    """
-    m = np.asarray(mask).astype(bool)
-    if m.all():
-        return np.full(m.shape, clamp, dtype=np.float32)
-    if not m.any():
-        return np.full(m.shape, -clamp, dtype=np.float32)
-    inside = ndimage.distance_transform_edt(m)
-    outside = ndimage.distance_transform_edt(~m)
-    sd = np.where(m, inside - 0.5, 0.5 - outside)
-    return np.clip(sd, -clamp, clamp).astype(np.float32)
 
 
 def carve(
@@ -95,7 +78,7 @@ def carve(
         seen = np.zeros(n, dtype=np.int32)
         for cam, sd in zip(cameras, sds):
             ok, u, v, _ = project_slab(grid, cam, i0, i1)
-            np.minimum(best, sample_bilinear(sd, u, v), out=best, where=ok)
+            np.minimum(best, sample_bilinear_xy(sd, u, v), out=best, where=ok)
             seen += ok
         best[seen < need] = OUTSIDE
         field[i0:i1] = best.reshape(i1 - i0, grid.shape[1], grid.shape[2])

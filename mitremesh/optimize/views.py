@@ -1,17 +1,23 @@
 """Per-view quantities the refinement needs once or per remesh phase.
 
 - pseudo-GT depth/normal maps of the initial mesh (rendered once per view),
-- vertex colours for a mesh that has none (visibility-aware average of the photos),
+- vertex colours for a mesh that has none and per-vertex view counts (the one visibility
+  rule of :mod:`mitremesh.render.photo_colors`),
 - per-vertex texture density for TELC (density maps back-projected over visible views).
 """
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
-from ..density import density_map, sample_bilinear, vertex_density
+from ..density import density_map, to_gray, vertex_density
 from ..mesh import Mesh
+from ..render.photo_colors import coverage, fill_unseen, photo_colors
 from ..render.renderer import MeshRenderer
+
+log = logging.getLogger(__name__)
 
 
 def render_pseudo_gt(
@@ -27,39 +33,77 @@ def render_pseudo_gt(
     return out
 
 
-def estimate_colors(renderer: MeshRenderer, capture, view_ids, positions: np.ndarray) -> np.ndarray:
-    """(V, 3) mean photo colour over the views where each vertex is visible (inside masks).
+def view_counts(
+    renderer: MeshRenderer, capture, view_ids, mesh: Mesh
+) -> tuple[np.ndarray, np.ndarray]:
+    """Photo colours and view counts of ``mesh`` under the one visibility rule.
 
-    The renderer must hold the mesh whose vertices are ``positions`` (V, 3). Vertices seen
-    by no view get the mean colour of all vertices that were seen.
+    The renderer must hold ``mesh`` (its occlusion test is
+    :meth:`MeshRenderer.visibility`).
+
+    Returns:
+        colors: (V, 3) float64, NaN where no view in ``view_ids`` sees the vertex;
+        seen: (V,) int64 number of those views that see each vertex.
     """
-    acc = np.zeros((len(positions), 3))
-    cnt = np.zeros(len(positions))
-    for i in view_ids:
-        view = capture.views[int(i)]
-        vis = renderer.visibility(int(i))
-        uv, _ = view.camera.project(positions[vis])
-        col = sample_bilinear(view.image.astype(np.float64), uv)
-        ok = np.ones(len(uv), bool)
-        if view.mask is not None:
-            ok = sample_bilinear(view.mask.astype(np.float64), uv) > 0.5
-        idx = np.flatnonzero(vis)[ok]
-        acc[idx] += col[ok]
-        cnt[idx] += 1
-    seen = cnt > 0
-    out = np.empty_like(acc)
-    out[seen] = acc[seen] / cnt[seen, None]
-    out[~seen] = out[seen].mean(axis=0) if seen.any() else 0.5
-    return np.clip(out, 0.0, 1.0)
+    ids = [int(i) for i in view_ids]
+    views = [capture.views[i] for i in ids]
+
+    def visible(k: int, idx: np.ndarray) -> np.ndarray:
+        return renderer.visibility(ids[k])[idx]
+
+    return photo_colors(
+        mesh.positions,
+        mesh.faces,
+        [v.camera for v in views],
+        [v.image for v in views],
+        [v.mask for v in views],
+        visible,
+    )
+
+
+def view_coverage(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> tuple[np.ndarray, dict]:
+    """How many of the views ``view_ids`` see each vertex of ``mesh`` (one visibility rule).
+
+    Loads ``mesh`` into the renderer (primal only) and warns when some vertices are seen
+    by no view: the photos cannot constrain their colours.
+
+    Returns:
+        seen: (V,) int64 view count per vertex;
+        summary: :func:`mitremesh.render.photo_colors.coverage` of ``seen`` (JSON-ready).
+    """
+    grey = np.full((mesh.V, 3), 0.5)
+    renderer.set_mesh(
+        mesh.positions, mesh.faces, mesh.attrs.get("color", grey), requires_grad=False
+    )
+    _, seen = view_counts(renderer, capture, view_ids, mesh)
+    summary = coverage(seen)
+    if summary["unseen"]:
+        log.warning(
+            "%d of %d vertices (%.1f%%) are seen by no training view and %.1f%% by fewer "
+            "than two; the unseen ones keep their initial colours",
+            summary["unseen"],
+            mesh.V,
+            100 * summary["unseen_fraction"],
+            100 * summary["below_two_fraction"],
+        )
+    return seen, summary
+
+
+def estimate_colors(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> np.ndarray:
+    """(V, 3) photo colours of ``mesh`` (held by the renderer) over the views ``view_ids``.
+
+    Vertices seen by no view get the mean colour of the seen ones (grey when none is seen).
+    """
+    colors, seen = view_counts(renderer, capture, view_ids, mesh)
+    return fill_unseen(colors, seen, None if seen.any() else 0.5)
 
 
 def density_maps(capture, view_ids) -> dict[int, np.ndarray]:
-    """TELC density map (H, W) of every view's photo (grayscale, masked)."""
-    luma = np.array([0.299, 0.587, 0.114], np.float32)
+    """TELC density map (H, W) of every view's photo (grayscale by :func:`to_gray`, masked)."""
     out = {}
     for i in view_ids:
         view = capture.views[int(i)]
-        out[int(i)] = density_map(view.image.astype(np.float32) @ luma, view.mask)
+        out[int(i)] = density_map(to_gray(view.image), view.mask)
     return out
 
 
