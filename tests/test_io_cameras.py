@@ -197,10 +197,8 @@ def test_colmap_models_and_distortion(tmp_path):
     assert (b.fx, b.cx, c.fy) == (55, 21, 52)
     (d / "cameras.txt").write_text("1 SIMPLE_RADIAL 40 30 50 20 15 0.01\n")
     (d / "images.txt").write_text(f"1 {q} 1 a.png\n\n")
-    with pytest.raises(
-        InputError, match=r"cameras\.txt:1: camera 1 \(SIMPLE_RADIAL\) has non-zero distortion"
-    ):
-        load_colmap(d)
+    cs = load_colmap(d)  # distortion is handed to the capture loader, which undistorts
+    np.testing.assert_array_equal(cs.meta["distortion"]["a"], [0.01, 0, 0, 0])
     (d / "cameras.txt").write_text("1 FISHEYE 40 30 50 20 15\n")
     with pytest.raises(FormatError, match="MODEL one of"):
         load_colmap(d)

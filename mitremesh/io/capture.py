@@ -9,13 +9,29 @@ views hold image, mask and :class:`~mitremesh.io.camera.Camera`. Users call
 folder content                                             format
 =========================================================  ==========================
 ``transforms.json`` or ``transforms_train.json`` (+test)   ``nerf`` (alpha = mask)
-``sparse/0/cameras.txt`` or ``cameras.txt`` + images.txt   ``colmap`` (``images/``)
+``sparse/0/cameras.{txt,bin}`` or ``cameras.{txt,bin}``     ``colmap`` (``images/``)
 ``cameras*.npz`` (``world_mat_i``/``scale_mat_i``)         ``dtu`` (NeuS layout)
+``images/CameraRig.json`` + ``images/rgb/rgbNNNNNNN.png``  ``dtc`` (:mod:`.dtc`)
 a ``.xml`` file                                            ``mitsuba`` scene (see below)
 =========================================================  ==========================
 
-Masks: NeRF alpha channels; COLMAP ``masks/<image name>[.png]``; DTU ``mask/`` folder or
-``mask_<i>.png`` files next to the images; Mitsuba see :mod:`mitremesh.render.scene_xml`.
+Masks: NeRF alpha channels; COLMAP ``masks/<image name>``, ``masks/<image name>.png`` or
+``masks/<image stem>.png`` beside ``images/``; DTU ``mask/`` folder or ``mask_<i>.png``
+files next to the images; DTC ``maskNNNNNNN.png``; Mitsuba see
+:mod:`mitremesh.render.scene_xml`.
+
+Distorted COLMAP cameras (SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV) are undistorted on
+load, images and masks through the same map onto the same pinhole camera
+(:mod:`.undistort`); ``meta["undistorted"]`` lists those views.
+
+Units: ``meta["scene_scale"]`` is the median camera-to-object distance in the capture's own
+units (:mod:`.units`); settings are relative to the scene size, so no rescaling is done.
+
+Colour: ``meta["color_space"]`` says what the view pixels hold: ``"srgb"`` (8/16-bit
+PNG/JPG photos are kept as stored, which is sRGB for real photos, and float EXR photos are
+sRGB-encoded on load) or ``"linear"`` when the capture declares it (``"color_space":
+"linear"`` in its ``scene.json`` or transforms file, as generated scenes do). Vertex colours
+are fitted in this space, so for photos they are sRGB values that viewers show as the photos.
 Every camera must have its image and, for DTU, every image its camera: a mismatch is an
 :class:`InputError` unless ``skip_missing`` drops the cameras that have no image. A mask
 that selects no pixel is an :class:`InputError` naming its file.
@@ -34,6 +50,7 @@ recognizes a ``.xml`` path; :func:`mitremesh.render.scene_xml.index_scene` build
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import re
@@ -44,13 +61,23 @@ import numpy as np
 
 from ..errors import InputError
 from . import cameras as camfmt
-from . import colmap
+from . import colmap, dtc
 from .camera import Camera
-from .images import IMAGE_SUFFIXES, image_size, read_image, read_mask, resample_rows, resize_image
+from .images import (
+    IMAGE_SUFFIXES,
+    image_size,
+    linear_to_srgb,
+    read_image,
+    read_mask,
+    resample_rows,
+    resize_image,
+)
+from .undistort import undistort
+from .units import scene_scale
 
 log = logging.getLogger(__name__)
 
-FORMATS = ("nerf", "colmap", "dtu", "mitsuba")
+FORMATS = ("nerf", "colmap", "dtu", "dtc", "mitsuba")
 
 
 @dataclass
@@ -111,6 +138,8 @@ def detect_format(path: str | os.PathLike) -> str:
         raise InputError(f"{p}: not a capture file (expected a .xml scene, .json or .npz)")
     if (p / "transforms.json").is_file() or (p / "transforms_train.json").is_file():
         return "nerf"
+    if dtc.is_dtc(p):
+        return "dtc"
     for d in (p / "sparse" / "0", p / "sparse", p):
         if (d / "cameras.txt").is_file() or (d / "cameras.bin").is_file():
             return "colmap"
@@ -118,8 +147,8 @@ def detect_format(path: str | os.PathLike) -> str:
         return "dtu"
     raise InputError(
         f"{p}: no capture found: expected transforms.json or transforms_train.json (NeRF), "
-        "sparse/0/cameras.txt or cameras.txt + images.txt (COLMAP), cameras*.npz (DTU/NeuS), "
-        "or a Mitsuba scene .xml file"
+        "sparse/0/cameras.txt or .bin (COLMAP text or binary), cameras*.npz (DTU/NeuS), "
+        "images/CameraRig.json (DTC), or a Mitsuba scene .xml file"
     )
 
 
@@ -161,10 +190,17 @@ def _index_colmap(path: Path, skip_missing: bool) -> CaptureIndex:
     masks = []
     for name in cs.meta["names"]:
         m = path / "masks" / name
-        m = m if m.is_file() else m.with_name(m.name + ".png")
-        masks.append(m if m.is_file() else None)
+        cands = (m, m.with_name(m.name + ".png"), m.with_suffix(".png"))
+        masks.append(next((c for c in cands if c.is_file()), None))
     idx = CaptureIndex("colmap", path, cs.cameras, cs.image_paths, masks, None, cs.meta)
-    return drop_missing(idx, str(colmap.colmap_dir(path) / "images.txt"), skip_missing)
+    where = cs.meta["source"][0] + ("/images.txt" if cs.meta["model"] == "text" else "/images.bin")
+    return drop_missing(idx, where, skip_missing)
+
+
+def _index_dtc(path: Path, skip_missing: bool) -> CaptureIndex:
+    cs = dtc.load_dtc(path)
+    masks = [cs.meta["mask_paths"].get(c.name) for c in cs.cameras]
+    return CaptureIndex("dtc", path, cs.cameras, cs.image_paths, masks, None, cs.meta)
 
 
 def _number(p: Path) -> int | None:
@@ -244,7 +280,9 @@ def index_capture(path: str | os.PathLike, skip_missing: bool = False) -> Captur
     """
     path = Path(path)
     fmt = detect_format(path)
-    fn = {"nerf": _index_nerf, "colmap": _index_colmap, "dtu": _index_dtu}.get(fmt)
+    fn = {"nerf": _index_nerf, "colmap": _index_colmap, "dtu": _index_dtu, "dtc": _index_dtc}.get(
+        fmt
+    )
     if fn is None:
         raise InputError(
             f"{path}: a {fmt} scene is indexed by mitremesh.render.scene_xml.index_scene; "
@@ -282,6 +320,40 @@ def square_pixels(cam: Camera, image: np.ndarray, mask: np.ndarray | None, tol: 
     return replace(cam, fy=cam.fx), image, mask, scale
 
 
+def color_space(idx: CaptureIndex) -> str:
+    """``"linear"`` when the capture declares linear pixels, else ``"srgb"`` (module doc)."""
+    declared = idx.meta.get("color_space")
+    meta_file = idx.root / "scene.json"
+    if declared is None and meta_file.is_file():
+        try:
+            declared = json.loads(meta_file.read_text()).get("color_space")
+        except (json.JSONDecodeError, AttributeError) as e:
+            raise InputError(f"{meta_file}: not a JSON object ({e})") from None
+    if declared not in (None, "srgb", "linear"):
+        raise InputError(f"{idx.root}: color_space must be 'srgb' or 'linear', got {declared!r}")
+    return declared or "srgb"
+
+
+def _read_view(idx: CaptureIndex, cam: Camera, ip: Path, mp: Path | None, space: str):
+    """(image, mask) of one view: size checks, undistortion, EXR -> sRGB when needed."""
+    if image_size(ip) != (cam.width, cam.height):
+        raise InputError(
+            f"{ip}: image is {'x'.join(map(str, image_size(ip)))} but its camera says "
+            f"{cam.width}x{cam.height}"
+        )
+    image, mask = read_image(ip)
+    if mp is not None:
+        mask = read_mask(mp)
+        if mask.shape != image.shape[:2]:
+            raise InputError(f"{mp}: mask is {mask.shape[::-1]}, image {image.shape[1::-1]}")
+    coeffs = idx.meta.get("distortion", {}).get(cam.name)
+    if coeffs is not None:
+        image, mask = undistort(cam, coeffs, image, mask)
+    if space == "srgb" and ip.suffix.lower() == ".exr":  # linear HDR photo -> display values
+        image = linear_to_srgb(image).astype(np.float32)
+    return image, mask
+
+
 def check_downscale(downscale) -> None:
     """Raise :class:`InputError` unless ``downscale`` is a number >= 1."""
     if not (isinstance(downscale, int | float) and downscale >= 1):
@@ -297,18 +369,10 @@ def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -
         square: make pixels square when ``fx != fy`` (see :func:`square_pixels`).
     """
     check_downscale(downscale)
+    space = color_space(idx)
     views, row_scale = [], {}
     for cam, ip, mp in zip(idx.cameras, idx.image_paths, idx.mask_paths):
-        if image_size(ip) != (cam.width, cam.height):
-            raise InputError(
-                f"{ip}: image is {'x'.join(map(str, image_size(ip)))} but its camera says "
-                f"{cam.width}x{cam.height}"
-            )
-        image, mask = read_image(ip)
-        if mp is not None:
-            mask = read_mask(mp)
-            if mask.shape != image.shape[:2]:
-                raise InputError(f"{mp}: mask is {mask.shape[::-1]}, image {image.shape[1::-1]}")
+        image, mask = _read_view(idx, cam, ip, mp, space)
         if downscale != 1:
             cam = cam.scaled(1.0 / float(downscale))
             image = resize_image(image, cam.width, cam.height)
@@ -330,5 +394,8 @@ def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -
         train = [i for i in range(len(views)) if i not in set(test)]
     else:
         train, test = default_split(len(views))
-    meta = {**idx.meta, "downscale": downscale, "row_scale": row_scale}
+    c2w = np.array([c.c2w for c in idx.cameras])  # (N, 4, 4)
+    _, scale = scene_scale(c2w[:, :3, 3], idx.meta.get("points"), c2w[:, :3, 2])
+    meta = {**idx.meta, "downscale": downscale, "row_scale": row_scale, "color_space": space}
+    meta.update(scene_scale=scale, undistorted=sorted(idx.meta.get("distortion", {})))
     return Capture(views, train, test, idx.root, meta)

@@ -1,7 +1,9 @@
 """Image and mask files: PNG/JPG/EXR, 8/16-bit and float, alpha as mask (layer 3, numpy only).
 
 Pixel values are returned as stored ("linear-as-stored"): 8-bit and 16-bit integers are
-divided by 255 and 65535, float EXR values are kept; no sRGB conversion is applied.
+divided by 255 and 65535, float EXR values are kept; no sRGB conversion is applied here.
+:func:`srgb_to_linear` and :func:`linear_to_srgb` are the one implementation of the sRGB
+transfer curve (IEC 61966-2-1) for the loaders and writers that need it.
 
 EXR goes through the ``openexr`` package (a dependency; ``pip install openexr``), the
 other formats through OpenCV. Importing this module changes no environment variable.
@@ -87,6 +89,21 @@ def _write_exr_openexr(path: Path, image: np.ndarray) -> None:
             os.unlink(tmp)
 
 
+# -- colour -------------------------------------------------------------------------------
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] -> linear (any shape, float64)."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.where(x <= 0.04045, x / 12.92, ((np.maximum(x, 0.04045) + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    """Linear values -> sRGB-encoded values in [0, 1] (clipped first; any shape, float64)."""
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+    return np.where(
+        x <= 0.0031308, 12.92 * x, 1.055 * np.maximum(x, 0.0031308) ** (1 / 2.4) - 0.055
+    )
+
+
 # -- reading ------------------------------------------------------------------------------
 def read_raw(path: str | os.PathLike) -> np.ndarray:
     """The stored array of an image file: (H, W) or (H, W, C) RGB(A) order, native dtype."""
@@ -164,10 +181,16 @@ def read_image(
 
 
 def read_mask(path: str | os.PathLike, downscale: float = 1.0) -> np.ndarray:
-    """Read a mask file: (H, W) bool. Uses alpha when present, else the mean of the channels."""
+    """Read a mask file: (H, W) bool (value > 0.5).
+
+    Uses the alpha channel when there is one and it varies, else the mean of the colour
+    channels (a 16-bit RGBA mask with a constant alpha, as DTC's, holds the mask in RGB).
+    """
     img = to_float(read_raw(path))
     if img.ndim == 3:
-        img = img[..., -1] if img.shape[2] in (2, 4) else img.mean(axis=2)
+        has_alpha = img.shape[2] in (2, 4) and np.ptp(img[..., -1]) > 0
+        colour = img[..., : 3 if img.shape[2] >= 3 else 1]
+        img = img[..., -1] if has_alpha else colour.mean(axis=2)
     if downscale != 1:
         img = downscale_image(img, downscale)
     return img > 0.5

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..config import RelightConfig
 from ..geometry import uniform_laplacian, vertex_normals
+from ..io.images import srgb_to_linear
 from ..mesh import Mesh
 from ..render.photo_colors import fill_unseen, photo_colors
 from ..render.raycast import MeshRaycaster
@@ -56,11 +57,6 @@ class FitReport:
     losses: list[float] = field(default_factory=list)
     seconds: float = 0.0
     albedo_scale: float = 1.0
-
-
-def srgb_to_linear(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
 def _check_views(views: Sequence, where: str) -> None:
