@@ -17,6 +17,7 @@ import pytest
 
 from mitremesh.io.camera import orbit_cameras
 from mitremesh.io.cameras import save_nerf
+from mitremesh.io.colmap import save_colmap
 from mitremesh.io.images import write_image
 from mitremesh.io.meshes import save_mesh
 from mitremesh.io.ply import write_ply
@@ -80,6 +81,18 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str]]:
     (tmp / "bad.xml").write_text('<scene version="3.0.0"><sensor type="perspective">')
     cases["bad_scene"] = (["--scene", str(tmp / "bad.xml")], "bad.xml: Mitsuba cannot load")
     cases["no_input"] = ([], "give --capture")
+
+    colmap_bin = tmp / "colmap_bin" / "sparse" / "0"
+    save_colmap(colmap_bin, orbit_cameras(2, 2.0, 16, 12), ["a.png", "b.png"], binary=True)
+    (colmap_bin / "cameras.bin").write_bytes((colmap_bin / "cameras.bin").read_bytes()[:-3])
+    cases["colmap_bin_truncated"] = (
+        ["--capture", str(tmp / "colmap_bin")],
+        "cameras.bin: truncated at byte",
+    )
+    dtc = tmp / "dtc" / "images"
+    dtc.mkdir(parents=True)
+    (dtc / "CameraRig.json").write_text('{"intrinsic": {"width": 16, "height": 12, "fov": 40}}')
+    cases["dtc_rig"] = (["--capture", str(tmp / "dtc")], "CameraRig.json: needs 'intrinsic'")
     return cases
 
 
@@ -116,6 +129,8 @@ CASES = [
     "face_index",
     "bad_scene",
     "no_input",
+    "colmap_bin_truncated",
+    "dtc_rig",
 ]
 
 

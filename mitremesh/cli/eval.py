@@ -10,7 +10,9 @@ Examples::
 
 Writes ``OUT/metrics.json`` and a self-contained ``OUT/report.html``. Rendering metrics use
 the held-out views (the capture's ``held_out`` list, else every 8th view, as 3DGS does).
-For a generated scene (a ``scene.json`` in the capture folder) the GT and initial meshes
+A DTC capture's GT depth maps give a depth error and a Chamfer distance against the
+back-projected GT depth (``geometry.*.gt_depth`` in metrics.json). For a generated scene
+(a ``scene.json`` in the capture folder) the GT and initial meshes
 are taken from it unless ``--gt``/``--init`` are given or ``--no-scene-meshes`` is set; a
 ``stats.json`` next to the mesh (a refine run folder) is used for the loss and vertex plots.
 """
@@ -157,5 +159,8 @@ def summary(result: dict) -> dict:
             line["chamfer"] = geo["chamfer"]["chamfer"]
         if "dtu" in geo:
             line["dtu_overall"] = geo["dtu"]["overall"]
+        if "gt_depth" in geo:
+            line["chamfer_gt_depth"] = geo["gt_depth"]["chamfer"]["chamfer"]
+            line["depth_abs"] = geo["gt_depth"]["depth_abs"]
         out[key] = line
     return out

@@ -3,7 +3,8 @@
 :func:`evaluate_mesh` renders the mesh (and, when given, the initial mesh it was refined
 from) at the held-out views, compares the renders with the photos (PSNR/SSIM, masked and
 unmasked), measures the geometry against a GT mesh (:mod:`.dtc` Chamfer) and/or the DTU
-reference (:mod:`.dtu`), and writes ``metrics.json`` and ``report.html`` into a folder.
+reference (:mod:`.dtu`) and/or the capture's GT depth maps (:mod:`.gt_depth`, DTC), and
+writes ``metrics.json`` and ``report.html`` into a folder.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..render.renderer import MeshRenderer
 from . import report
 from .dtc import chamfer_scaled
 from .dtu import DTUReference, evaluate_dtu
+from .gt_depth import depth_metrics, load_gt_depth
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +96,7 @@ def evaluate_mesh(
     if initial is not None:
         meshes["initial"] = _colored(capture, initial, renderer, train)
 
+    gt_depth = load_gt_depth(capture)  # DTC: per-view GT z, {} for other captures
     result: dict = {"test_views": test, "views": len(capture.views), "render": {}}
     result["geometry"] = {}
     renders: dict[str, dict[int, np.ndarray]] = {}
@@ -108,6 +111,8 @@ def evaluate_mesh(
             geo["chamfer"] = chamfer_scaled(m, gt, cfg.chamfer)
         if dtu_reference is not None:
             geo["dtu"] = _dtu(capture, m, dtu_reference, cfg)
+        if gt_depth:
+            geo["gt_depth"] = depth_metrics(capture, m, renderer, gt_depth, cfg.chamfer, cfg.spp)
         if geo:
             result["geometry"][key] = geo
     if stats is not None:
@@ -163,6 +168,8 @@ def _rows(result: dict) -> list[tuple]:
     for k in ("accuracy", "completeness", "chamfer"):
         add(f"Chamfer {k}", lambda m, k=k: g[m]["chamfer"][k], False)
     add("F-score", lambda m: g[m]["chamfer"]["fscore"], True)
+    add("Chamfer vs GT depth", lambda m: g[m]["gt_depth"]["chamfer"]["chamfer"], False)
+    add("depth error / diagonal", lambda m: g[m]["gt_depth"]["depth_abs_diag"], False)
     for k in ("accuracy", "completeness", "overall"):
         add(f"DTU {k} (mm)", lambda m, k=k: g[m]["dtu"][k], False)
     add("vertices", lambda m: result[m]["vertices"], None)

@@ -2,10 +2,11 @@
 
 Depth folder format (``mitremesh init --depth DIR``): one file per view holding an (H, W)
 map of **camera-space z** (distance along the camera's viewing axis, not along the ray) in
-scene units; 0, negative, inf or NaN mean "no depth". A view named ``NAME`` (its image file
-stem, e.g. ``view_003``) is matched, in this order, to ``NAME``, ``depth_NAME`` or
-``NAME_depth``, and otherwise by its position ``i`` in the capture to ``depth_{i:03d}``
-or ``{i:03d}``; each with the suffix ``.npy`` (2-D float array, or 3-D with the depth in
+scene units; 0, negative, inf, NaN or values >= 1e9 (DTC writes 1e10 for the background)
+mean "no depth". A view named ``NAME`` (its image file stem, e.g. ``view_003``) is
+matched, in this order, to ``NAME``, ``depth_NAME`` or ``NAME_depth``, then ``depthDIGITS``
+with the trailing digits of ``NAME`` (DTC: ``rgb0000012`` -> ``depth0000012``), and
+otherwise by its position ``i`` in the capture to ``depth_{i:03d}`` or ``{i:03d}``; each with the suffix ``.npy`` (2-D float array, or 3-D with the depth in
 channel 0), or a float ``.exr``/``.tif`` image (channel 0). A map whose size differs from the view's image by a
 common scale factor (e.g. a downscaled capture) is resized with nearest-neighbour
 sampling. Views without a file are skipped.
@@ -14,14 +15,16 @@ sampling. Views without a file are skipped.
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..config import InitConfig
-from ..errors import FormatError, InputError
+from ..errors import InputError
 from ..io.camera import Camera
+from ..io.depth import DEPTH_SUFFIXES, fit_to_camera, read_depth
 from ..mesh import Mesh
 from .extract import clean_mesh, colors_from_volume, extract_surface
 from .grid import VoxelGrid, bounds_from_points, check_config, grid_for
@@ -29,12 +32,13 @@ from .tsdf import DepthFrame, TSDFVolume, depth_points, fuse_tsdf, ray_to_z
 
 log = logging.getLogger(__name__)
 
-DEPTH_SUFFIXES = (".npy", ".exr", ".tif", ".tiff")
-
 
 def depth_file_for(depth_dir: Path, name: str, index: int) -> Path | None:
     """The depth file of a view (see the module doc for the matching rules), or None."""
     stems = [name, f"depth_{name}", f"{name}_depth"] if name else []
+    digits = re.search(r"(\d+)$", name or "")
+    if digits:
+        stems.append(f"depth{digits.group(1)}")
     stems += [f"depth_{index:03d}", f"{index:03d}"]
     for stem in stems:
         for suffix in DEPTH_SUFFIXES:
@@ -42,44 +46,6 @@ def depth_file_for(depth_dir: Path, name: str, index: int) -> Path | None:
             if p.is_file():
                 return p
     return None
-
-
-def read_depth(path: str | Path) -> np.ndarray:
-    """(H, W) float32 depth map from a .npy or .exr file (channel 0 of multi-channel maps)."""
-    path = Path(path)
-    if path.suffix == ".npy":
-        try:
-            d = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as e:
-            raise FormatError(f"{path}: not a readable .npy array ({e})") from None
-    elif path.suffix in (".exr", ".tif", ".tiff"):
-        from ..io.images import read_raw  # imports cv2: only when such a file is read
-
-        d = read_raw(path)
-        if not np.issubdtype(d.dtype, np.floating):
-            raise FormatError(f"{path}: depth images must hold float values, got {d.dtype}")
-    else:
-        raise FormatError(f"{path}: unsupported depth file type; expected {DEPTH_SUFFIXES}")
-    if d.ndim == 3:
-        d = d[..., 0]
-    if d.ndim != 2 or not np.issubdtype(d.dtype, np.number):
-        raise FormatError(f"{path}: depth must be an (H, W) numeric array, got {d.shape} {d.dtype}")
-    return d.astype(np.float32)
-
-
-def fit_to_camera(depth: np.ndarray, cam: Camera, source: str) -> np.ndarray:
-    """Resize ``depth`` to the camera's image size when only the scale differs."""
-    h, w = depth.shape
-    if (h, w) == (cam.height, cam.width):
-        return depth
-    if abs(w / cam.width - h / cam.height) > 0.02 * (w / cam.width):
-        raise FormatError(
-            f"{source}: depth map is {w}x{h} but view {cam.name!r} is "
-            f"{cam.width}x{cam.height} (different aspect ratio)"
-        )
-    import cv2
-
-    return cv2.resize(depth, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
 
 
 def load_depth_maps(

@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from ..errors import InputError
 from ..io.camera import Camera
+from ..io.depth import backproject
 from .grid import VoxelGrid, pixel_index, project_slab
 
 log = logging.getLogger(__name__)
@@ -199,28 +200,9 @@ def _fuse_view(
 
 def depth_points(frames: Sequence[DepthFrame], max_points: int = 200_000) -> np.ndarray:
     """(N, 3) world points of the frames' valid (and masked-in) depth pixels, subsampled."""
-    per_view = max(1, max_points // max(1, len(frames)))
-    rng = np.random.default_rng(0)
-    out = []
-    for f in frames:
-        ok = f.depth > 0
-        if f.mask is not None:
-            ok &= f.mask
-        idx = np.flatnonzero(ok)
-        if idx.size > per_view:
-            idx = rng.choice(idx, per_view, replace=False)
-        out.append(unproject(f.camera, f.depth.reshape(-1)[idx], idx))
-    pts = np.concatenate(out) if out else np.zeros((0, 3))
-    return pts
-
-
-def unproject(cam: Camera, z: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
-    """(N, 3) world points at camera-space depth ``z`` through pixel centres ``flat_index``."""
-    j, i = np.divmod(np.asarray(flat_index, dtype=np.int64), cam.width)
-    x = (i + 0.5 - cam.cx) / cam.fx * z
-    y = (j + 0.5 - cam.cy) / cam.fy * z
-    pc = np.stack([x, y, np.asarray(z, dtype=np.float64)], axis=1)
-    return pc @ cam.c2w[:3, :3].T + cam.c2w[:3, 3]
+    return backproject(
+        [f.camera for f in frames], [f.depth for f in frames], [f.mask for f in frames], max_points
+    )
 
 
 def ray_to_z(distance: np.ndarray, cam: Camera) -> np.ndarray:
