@@ -363,3 +363,48 @@ def test_unsupported_suffix_and_missing_file(tmp_path):
         load_mesh(tmp_path / "x.ply")
     with pytest.raises(InputError, match="supported"):
         save_mesh(tmp_path / "x.stl", tetra())
+
+
+@pytest.mark.parametrize("fmt", ["ply", "obj", "glb"])
+def test_export_formats_read_back(tmp_path, fmt):
+    """Every export format reads back with positions, faces and the photo colours."""
+    import trimesh
+
+    from mitremesh.io.images import linear_to_srgb
+
+    rng = np.random.default_rng(3)
+    mesh = octa_grid(1, rng)
+    mesh = Mesh(mesh.positions, mesh.faces, {"color": rng.uniform(0, 1, (mesh.V, 3))})
+    path = tmp_path / f"m.{fmt}"
+    save_mesh(path, mesh)
+    if fmt == "glb":
+        tm = trimesh.load(path, force="mesh", process=False)
+        np.testing.assert_allclose(tm.vertices, mesh.positions, atol=1e-6)
+        np.testing.assert_array_equal(tm.faces, mesh.faces)
+        # glTF COLOR_0 is linear: encoded back to sRGB it is the photo colour (8-bit steps)
+        back = linear_to_srgb(tm.visual.vertex_colors[:, :3] / 255.0)
+        assert np.abs(back - mesh.colors)[mesh.colors > 0.05].max() < 0.03
+        assert np.abs(tm.visual.vertex_colors[:, :3] / 255.0 - mesh.colors).max() > 0.1
+    else:
+        back = load_mesh(path)
+        np.testing.assert_allclose(back.positions, mesh.positions, atol=1e-6)
+        np.testing.assert_array_equal(back.faces, mesh.faces)
+        np.testing.assert_allclose(back.colors, mesh.colors, atol=0.5 / 255 + 1e-6)
+
+
+def test_deform_cli_format(tmp_path, capsys):
+    import trimesh
+
+    from mitremesh.cli import main
+
+    save_mesh(tmp_path / "t.ply", tetra())
+    assert (
+        main(["deform", "--mesh", str(tmp_path / "t.ply"), "--twist", "30", "--format", "glb"]) == 0
+    )
+    tm = trimesh.load(tmp_path / "t_deformed.glb", force="mesh", process=False)
+    assert len(tm.vertices) == 4 and len(tm.faces) == 4
+    args = ["deform", "--mesh", str(tmp_path / "t.ply"), "--twist", "30", "--format", "obj"]
+    assert main([*args, "--out-mesh", str(tmp_path / "x.glb")]) == 2
+    assert "does not match --format obj" in capsys.readouterr().err
+    assert main([*args, "--out-mesh", str(tmp_path / "x.obj")]) == 0
+    assert load_mesh(tmp_path / "x.obj").V == 4

@@ -280,11 +280,19 @@ def test_cli_refine_from_scene_xml(band_scene, loaded, tmp_path):
         "--iterations",
         "4",
         "--quiet",
+        "--format",
+        "glb",
     )
     assert r.returncode == 0, r.stderr
     stats = json.loads((tmp_path / "run" / "stats.json").read_text())
     assert stats["summary"]["vertices_init"] > 1000
-    assert (tmp_path / "run" / "refined.ply").is_file()
+    import trimesh
+
+    from mitremesh.io.meshes import load_mesh
+
+    ply = load_mesh(tmp_path / "run" / "refined.ply")
+    glb = trimesh.load(tmp_path / "run" / "refined.glb", force="mesh", process=False)
+    assert len(glb.vertices) == ply.V and len(glb.faces) == ply.F
 
 
 def test_colours_of_an_uncoloured_mesh_come_from_the_photos(loaded):

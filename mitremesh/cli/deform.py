@@ -28,7 +28,12 @@ def _floats(text: str) -> list[float]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mesh", type=Path, required=True, help="rest mesh (PLY/OBJ)")
     p.add_argument("--gaussians", type=Path, help="3DGS PLY bound to the mesh (`mitremesh bind`)")
-    p.add_argument("--out-mesh", type=Path, help="default: <mesh>_deformed.ply")
+    p.add_argument("--out-mesh", type=Path, help="default: <mesh>_deformed.<format>")
+    p.add_argument(
+        "--format",
+        choices=["ply", "obj", "glb"],
+        help="mesh file format (default: the --out-mesh suffix, else ply)",
+    )
     p.add_argument("--out-gaussians", type=Path, help="default: <gaussians>_deformed.ply")
     d = p.add_argument_group("deformations")
     d.add_argument("--twist", type=float, metavar="DEG", help="twist angle over the extent")
@@ -113,7 +118,10 @@ def run(args: argparse.Namespace) -> int:
     from ..io.gaussian_ply import load_gaussians, save_gaussians
     from ..io.meshes import load_mesh, save_mesh
 
-    out_mesh = args.out_mesh or args.mesh.with_name(f"{args.mesh.stem}_deformed.ply")
+    fmt = args.format or (args.out_mesh.suffix[1:].lower() if args.out_mesh else "ply")
+    out_mesh = args.out_mesh or args.mesh.with_name(f"{args.mesh.stem}_deformed.{fmt}")
+    if out_mesh.suffix.lower() != f".{fmt}":
+        raise InputError(f"--out-mesh {out_mesh}: suffix does not match --format {fmt}")
     outs = [out_mesh] + ([args.out_gaussians or args.gaussians.with_name(
         f"{args.gaussians.stem}_deformed.ply")] if args.gaussians else [])  # fmt: skip
     for o, flag in zip(outs, ("--out-mesh", "--out-gaussians")):

@@ -26,6 +26,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--gt", type=Path, help="ground-truth mesh: report Chamfer distances")
     src.add_argument("--downscale", type=float, default=1.0, help="image downscale on load")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument(
+        "--format",
+        choices=["ply", "obj", "glb"],
+        default="ply",
+        help="also write the refined mesh as refined.obj / refined.glb (refined.ply always)",
+    )
     cfg = p.add_argument_group("configuration")
     cfg.add_argument("--config", type=Path, help="TOML config (see config.toml of a run)")
     cfg.add_argument("--preset", default="synthetic", help="synthetic | dtu | dtc | fast")
@@ -110,5 +116,10 @@ def run(args) -> int:
         "seconds",
     ]
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
+    if args.format != "ply":
+        from ..io.meshes import save_mesh
+
+        save_mesh(args.out / f"refined.{args.format}", load_mesh(args.out / "refined.ply"))
+        print(f"wrote {args.out}/refined.{args.format}")
     print(f"wrote {args.out}/refined.ply, stats.json, before_after.png, loss.png")
     return 0

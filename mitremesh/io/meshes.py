@@ -1,4 +1,4 @@
-"""Mesh files <-> :class:`~mitremesh.mesh.Mesh` (PLY and OBJ; layer 3, numpy only).
+"""Mesh files <-> :class:`~mitremesh.mesh.Mesh` (PLY and OBJ; GLB export; layer 3, numpy only).
 
 PLY columns map to the attribute table as follows (reading accepts more spellings):
 
@@ -25,6 +25,14 @@ OBJ: ``v x y z [r g b]`` (float colours) and ``f`` lines (``a``, ``a/b``, ``a//c
 ``a/b/c``, negative indices); other attributes cannot be stored in OBJ and are dropped with
 a warning on write.
 
+GLB (write only, via trimesh): positions, faces and the ``color`` attribute as glTF
+``COLOR_0``. glTF defines vertex colours as **linear**, while our colours are what the photos
+hold (sRGB-encoded), so they are converted sRGB -> linear on write; Blender and three.js then
+show the photo's colours. Other attributes are dropped with a warning.
+
+Colour spaces: PLY uchar ``red green blue`` and OBJ ``v x y z r g b`` hold the colours as
+they are (sRGB-encoded for photos), which is how MeshLab and Blender read them.
+
 Every load is checked by :func:`mitremesh.mesh.validate`: NaN/inf, bad indices and empty
 meshes raise; degenerate/duplicate faces and unreferenced vertices are removed (and
 reported) when ``repair`` is true; non-manifold edges raise.
@@ -47,6 +55,8 @@ from .ply import PlyList, read_ply, write_ply
 log = logging.getLogger(__name__)
 
 MESH_SUFFIXES = (".ply", ".obj")
+#: suffixes :func:`save_mesh` writes
+WRITE_SUFFIXES = (".ply", ".obj", ".glb")
 _COLOR_NAMES = (
     ("red", "green", "blue"),
     ("r", "g", "b"),
@@ -256,6 +266,23 @@ def _write_obj(path: Path, mesh: Mesh) -> None:
     write_text_atomic(path, "# mitremesh\n" + text)
 
 
+def _write_glb(path: Path, mesh: Mesh) -> None:
+    import trimesh
+
+    from ..atomic import write_bytes_atomic
+    from .images import srgb_to_linear
+
+    dropped = [k for k in mesh.attrs if k != "color"]
+    if dropped:
+        log.warning("%s: GLB export keeps only the colours; dropped %s (use PLY)", path, dropped)
+    colors = None
+    if mesh.colors is not None:
+        lin = srgb_to_linear(np.clip(mesh.colors, 0, 1))  # glTF COLOR_0 is linear
+        colors = np.c_[np.round(lin * 255), np.full(mesh.V, 255)].astype(np.uint8)
+    tm = trimesh.Trimesh(mesh.positions, mesh.faces, vertex_colors=colors, process=False)
+    write_bytes_atomic(path, tm.export(file_type="glb"))
+
+
 # -- public -------------------------------------------------------------------------------
 def read_mesh(path: str | os.PathLike, repair: bool = True) -> tuple[Mesh, list[str]]:
     """Read and validate a PLY/OBJ mesh.
@@ -293,10 +320,10 @@ def save_mesh(
     double: bool = False,
     suffix_scalars: bool = False,
 ) -> None:
-    """Write a mesh atomically as PLY (all attributes) or OBJ (positions and colours).
+    """Write a mesh atomically as PLY (all attributes), OBJ or GLB (positions and colours).
 
     Args:
-        path: ``.ply`` or ``.obj``.
+        path: ``.ply``, ``.obj`` or ``.glb`` (see the module doc for colour spaces).
         mesh: the mesh; ``attrs["color"]`` becomes uchar red/green/blue.
         binary: PLY binary little endian (default) or ASCII.
         double: write positions and attributes as float64 instead of float32.
@@ -316,5 +343,9 @@ def save_mesh(
         write_ply(path, elements, binary=binary, comments=("written by mitremesh",))
     elif suffix == ".obj":
         _write_obj(path, mesh)
+    elif suffix == ".glb":
+        _write_glb(path, mesh)
     else:
-        raise InputError(f"{path}: unsupported mesh format {suffix!r} (supported: .ply, .obj)")
+        raise InputError(
+            f"{path}: unsupported mesh format {suffix!r} (supported: {', '.join(WRITE_SUFFIXES)})"
+        )
