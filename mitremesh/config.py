@@ -429,11 +429,16 @@ class RelightConfig:
             linear in albedo), roughness/metallic use Adam; "adam": Adam for all.
         jacobi_step: step fraction of the Jacobi albedo update (<= 1).
         roughness_lr_scale: Adam learning rate of roughness/metallic relative to ``lr``.
+        transfer: "auto" (one-to-one when the cloud is our binding or keeps its count and
+            order, else k-NN), "index" (one-to-one by index) or "knn"; see
+            :mod:`mitremesh.relight.transfer`.
         knn: neighbours of the k-NN transfer.
         normal_cos: minimum normal agreement (cosine) of the k-NN transfer.
         envmap_convention: "r3dg" (z-up lat-long lookup of R3DG) or "mitsuba" (y-up).
         envmap_rotation: rotation of the env maps about the world up axis, degrees.
-        photo_srgb: photos are sRGB-encoded (converted to linear before fitting).
+        photo_srgb: photos are sRGB-encoded (converted to linear before fitting, so the
+            materials are linear albedo). ``mitremesh relight`` sets it from the capture's
+            ``color_space`` unless ``--srgb``/``--linear`` or a config file says otherwise.
         seed: view-sampling and render seed.
     """
 
@@ -453,6 +458,7 @@ class RelightConfig:
     albedo_solver: Literal["jacobi", "adam"] = "jacobi"
     jacobi_step: float = 1.0
     roughness_lr_scale: float = 0.3
+    transfer: Literal["auto", "index", "knn"] = "auto"
     knn: int = 8
     normal_cos: float = 0.5
     envmap_convention: Literal["r3dg", "mitsuba"] = "r3dg"

@@ -103,3 +103,27 @@ def test_relight_from_bound_gaussians_uses_the_binding(inputs, mi):
     m = load_mesh(out / "materials.ply")
     np.testing.assert_allclose(m.attrs["base_color"], gt.attrs["base_color"], atol=1e-6)
     np.testing.assert_allclose(m.attrs["roughness"], gt.attrs["roughness"], atol=1e-6)
+
+
+def test_relight_r3dg_trained_from_our_gaussians_transfers_by_index(inputs, mi):
+    """Same count and order as the bound Gaussians, positions moved: one-to-one by index."""
+    from mitremesh.relight import load_materials
+    from mitremesh.relight.r3dg import MaterialCloud
+
+    d, gt = inputs
+    rng = np.random.default_rng(0)
+    moved = gt.positions + rng.normal(0, 0.01, gt.positions.shape)
+    mats = {k: gt.attrs[k] for k in ("base_color", "roughness")}
+    cloud = MaterialCloud(
+        moved, None, mats["base_color"], mats["roughness"], np.zeros((gt.V, 1)), "x"
+    )
+    save_r3dg(d / "trained.ply", cloud)
+    out = d / "out_idx"
+    code = main(["relight", "--mesh", str(d / "mesh.ply"), "--materials", str(d / "trained.ply"),
+                 "--envmap", "sky", "--out", str(out), "--views", "1", "--res", "16",
+                 "--spp", "2", "--no-export"])  # fmt: skip
+    assert code == 0
+    assert json.loads((out / "relight.json").read_text())["transfer"]["method"] == "index"
+    stored = load_materials(d / "trained.ply", "r3dg")
+    m = load_mesh(out / "materials.ply")
+    np.testing.assert_allclose(m.attrs["base_color"], stored.base_color, atol=1e-5)

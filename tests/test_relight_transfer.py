@@ -87,7 +87,8 @@ def test_all_neighbours_disagree_falls_back(sphere):
     vn = vertex_normals(sphere.positions, sphere.faces)
     cloud = _cloud(sphere.positions + 1e-3, -vn, np.full((sphere.V, 3), 0.5),
                    np.full((sphere.V, 1), 0.5))  # fmt: skip
-    out, rep = transfer_materials(sphere.with_attrs([]), cloud, k=3)
+    # same count and order would transfer by index: force the k-NN path under test
+    out, rep = transfer_materials(sphere.with_attrs([]), cloud, k=3, mode="knn")
     assert rep.fallback_fraction == 1.0
     np.testing.assert_allclose(out.attrs["base_color"], 0.5)
 
@@ -98,3 +99,27 @@ def test_bad_input(sphere):
                                           np.zeros((0, 1))))  # fmt: skip
     with pytest.raises(ValueError, match="k must be"):
         transfer_materials(sphere, synthetic_cloud(sphere, count=10), k=0)
+
+
+def test_moved_gaussians_in_vertex_order_transfer_by_index(sphere):
+    """An R3DG model trained from our bound Gaussians keeps count and order but moves them."""
+    rng = np.random.default_rng(4)
+    diag = np.linalg.norm(np.ptp(sphere.positions, axis=0))
+    moved = sphere.positions + rng.normal(0, 0.01 * diag, sphere.positions.shape)
+    bc, rough = rng.random((sphere.V, 3)), rng.random((sphere.V, 1))
+    out, rep = transfer_materials(sphere.with_attrs([]), _cloud(moved, None, bc, rough))
+    assert rep.method == "index" and 0.005 < rep.mean_distance < 0.05
+    np.testing.assert_allclose(out.attrs["base_color"], bc)
+    np.testing.assert_allclose(out.attrs["roughness"], rough)
+    # the same points in another order are not a binding: k-NN
+    perm = rng.permutation(sphere.V)
+    shuffled = _cloud(moved[perm], None, bc[perm], rough[perm])
+    assert transfer_materials(sphere.with_attrs([]), shuffled)[1].method == "knn"
+    # forced modes
+    assert transfer_materials(sphere.with_attrs([]), shuffled, mode="index")[1].method == "index"
+    knn = transfer_materials(sphere.with_attrs([]), _cloud(moved, None, bc, rough), mode="knn")
+    assert knn[1].method == "knn"
+    with pytest.raises(ValueError, match="mode 'index' needs one point per vertex"):
+        transfer_materials(
+            sphere.with_attrs([]), _cloud(moved[:-1], None, bc[:-1], rough[:-1]), mode="index"
+        )

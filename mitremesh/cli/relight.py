@@ -40,7 +40,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     fit.add_argument("--iterations", type=int, help="fine-tuning iterations (100)")
     fit.add_argument("--estimate-iterations", type=int, help="estimation iterations (300)")
     fit.add_argument("--downscale", type=float, default=1.0, help="photo downscale on load")
-    fit.add_argument("--srgb", action="store_true", help="photos are sRGB-encoded")
+    enc = fit.add_mutually_exclusive_group()
+    enc.add_argument("--srgb", action="store_true", help="photos are sRGB-encoded")
+    enc.add_argument("--linear", action="store_true", help="photos hold linear values")
+    p.add_argument(
+        "--transfer",
+        choices=["auto", "index", "knn"],
+        help="material transfer: auto (one-to-one for our binding or an R3DG model trained "
+        "from it with the same count and order, else k-NN), index, knn",
+    )
     view = p.add_argument_group("views and lights")
     view.add_argument(
         "--views",
@@ -118,8 +126,8 @@ def _config(args):
         ("estimate_iterations", "estimate_iterations"),
         ("spp", "spp_render"),
         ("rotation", "envmap_rotation"),
-        ("srgb", "photo_srgb"),
         ("convention", "envmap_convention"),
+        ("transfer", "transfer"),
     ])  # fmt: skip
     return cfg
 
@@ -140,6 +148,10 @@ def _load_job(args) -> _Job:
         from ..pipeline import load_capture
 
         job.capture = load_capture(args.capture, downscale=args.downscale)
+        if args.srgb or args.linear:
+            job.cfg.photo_srgb = bool(args.srgb)
+        elif args.config is None:  # photos are decoded to linear albedo unless declared linear
+            job.cfg.photo_srgb = job.capture.meta["color_space"] == "srgb"
         meta_file = Path(job.capture.root) / "scene.json"
         if meta_file.is_file():
             job.meta = json.loads(meta_file.read_text())
@@ -193,6 +205,7 @@ def _summary(args, job: _Job, result, envmaps, cameras) -> dict:
         "mesh": str(args.mesh),
         "vertices": result.mesh.V,
         "material_source": job.cloud.source if job.cloud is not None else "estimated from photos",
+        "photo_encoding": ("srgb" if job.cfg.photo_srgb else "linear") if job.capture else None,
         "transfer": vars(result.transfer) if result.transfer else None,
         "fit_iterations": fit.iterations if fit else 0,
         "fit_final_loss": fit.losses[-1] if fit and fit.losses else None,

@@ -85,7 +85,7 @@ def material_mesh(
     transfer = fit = None
     if cloud is not None:
         t0 = time.perf_counter()
-        mesh, transfer = transfer_materials(mesh, cloud, cfg.knn, cfg.normal_cos)
+        mesh, transfer = transfer_materials(mesh, cloud, cfg.knn, cfg.normal_cos, mode=cfg.transfer)
         seconds["transfer"] = time.perf_counter() - t0
         if has_photos and cfg.iterations > 0:
             t0 = time.perf_counter()
@@ -166,13 +166,13 @@ def relight(
 def save_relit(
     out_dir: str | os.PathLike, images: dict[str, list[np.ndarray]], cameras: Sequence[Camera]
 ) -> list[Path]:
-    """Write ``OUT/<envmap>/<view>.exr`` (linear HDR) and ``.png`` (linear, clipped, 8-bit).
+    """Write ``OUT/<envmap>/<view>.exr`` (linear HDR) and ``.png`` (sRGB-encoded, 8-bit).
 
     Returns:
         the written PNG paths.
     """
     from .. import backend
-    from ..io.images import write_image
+    from ..io.images import linear_to_srgb, write_image
 
     mi = backend.ensure()
     written = []
@@ -184,6 +184,6 @@ def save_relit(
             tmp = folder / f".{stem}.tmp.exr"
             mi.Bitmap(np.ascontiguousarray(img, dtype=np.float32)).write(str(tmp))
             os.replace(tmp, folder / f"{stem}.exr")
-            write_image(folder / f"{stem}.png", np.clip(img, 0.0, 1.0))
+            write_image(folder / f"{stem}.png", linear_to_srgb(img))  # display encoding
             written.append(folder / f"{stem}.png")
     return written
