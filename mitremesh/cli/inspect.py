@@ -100,6 +100,13 @@ def run(args: argparse.Namespace) -> int:
             + (f" (foreground {_range(cover, '%.3f')})" if cover else ""),
         ]
         lines += camera_lines(cap.cameras)
+        lines += [
+            f"  scale        {cap.meta['scene_scale']:.4g} scene units (median camera-object "
+            "distance; settings are relative to the mesh size, no rescaling)",
+            f"  colour       {cap.meta['color_space']} (vertex colours are fitted in this space)",
+        ]
+        if cap.meta.get("undistorted"):
+            lines.append(f"  undistorted  {len(cap.meta['undistorted'])} views (COLMAP distortion)")
         if cap.meta.get("row_scale"):
             lines.append(
                 f"  row resample {_range(list(cap.meta['row_scale'].values()), '%.5f')} "
