@@ -178,3 +178,19 @@ def test_shared_lego_and_dtu(shared_data):
     assert [v.name for v in dtu.views] == ["000000", "000001"]
     assert dtu.views[0].image.shape == (150, 200, 3) and dtu.views[1].mask.mean() > 0.2
     assert dtu.views[0].camera.fx == dtu.views[0].camera.fy
+
+
+def test_nerf_clip_range_follows_the_scene_units(tmp_path):
+    cams = orbit_cameras(4, 2.0, 16, 12)
+    for s in (1.0, 10.0):
+        scaled = []
+        for c in cams:
+            m = c.c2w.copy()
+            m[:3, 3] *= s
+            scaled.append(c.with_c2w(m))
+        save_nerf(tmp_path / f"t{s:g}.json", scaled, [f"{c.name}.png" for c in cams])
+    from mitremesh.io.cameras import load_nerf
+
+    a, b = load_nerf(tmp_path / "t1.json").cameras, load_nerf(tmp_path / "t10.json").cameras
+    assert b[0].near == pytest.approx(10 * a[0].near) and b[0].far == pytest.approx(10 * a[0].far)
+    assert a[0].near == pytest.approx(2e-3) and a[0].far == pytest.approx(2e3)

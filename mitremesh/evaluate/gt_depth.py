@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import ChamferConfig
+from ..errors import InputError
 from ..geometry import bbox_diagonal
 from ..io.depth import backproject, fit_to_camera, read_depth
 from ..mesh import Mesh
@@ -30,7 +31,7 @@ def load_gt_depth(capture) -> dict[int, np.ndarray]:
     for i, v in enumerate(capture.views):
         if v.name in paths:
             if v.name in capture.meta.get("row_scale", {}):
-                raise ValueError(f"{paths[v.name]}: GT depth of a view with non-square pixels")
+                raise InputError(f"{paths[v.name]}: GT depth of a view with non-square pixels")
             out[i] = fit_to_camera(read_depth(paths[v.name]), v.camera, str(paths[v.name]))
     return out
 

@@ -27,7 +27,7 @@ import logging
 import math
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,7 @@ import numpy as np
 from ..atomic import write_text_atomic
 from ..errors import FormatError, InputError
 from .camera import Camera
+from .units import clip_range, scene_scale
 
 log = logging.getLogger(__name__)
 
@@ -158,7 +159,8 @@ def load_nerf(path: str | os.PathLike) -> CameraSet:
 
     Returns:
         A CameraSet; ``test_ids`` are the frames of ``transforms_test.json`` or the indices in
-        a top-level ``"held_out"`` list, else None. ``meta`` holds the top-level keys that are
+        a top-level ``"held_out"`` list, else None. Without top-level ``near``/``far`` the
+        clip range follows the scene scale (:func:`mitremesh.io.units.clip_range`). ``meta`` holds the top-level keys that are
         not frames.
     """
     cams: list[Camera] = []
@@ -203,6 +205,10 @@ def load_nerf(path: str | os.PathLike) -> CameraSet:
                 f"{files[0]}: 'held_out' must list frame indices in [0, {len(cams) - 1}]"
             )
         test_ids = sorted(set(held) | set(test_ids or []))
+    if "near" not in meta and "far" not in meta:  # clip range from the scene's own units
+        c2w = np.array([c.c2w for c in cams])  # (N, 4, 4)
+        near, far = clip_range(scene_scale(c2w[:, :3, 3], None, c2w[:, :3, 2])[1])
+        cams = [replace(c, near=near, far=far) for c in cams]
     meta["source"] = [str(f) for f in files]
     return CameraSet(cams, paths, test_ids, meta)
 

@@ -32,6 +32,7 @@ PNG/JPG photos are kept as stored, which is sRGB for real photos, and float EXR 
 sRGB-encoded on load) or ``"linear"`` when the capture declares it (``"color_space":
 "linear"`` in its ``scene.json`` or transforms file, as generated scenes do). Vertex colours
 are fitted in this space, so for photos they are sRGB values that viewers show as the photos.
+
 Every camera must have its image and, for DTU, every image its camera: a mismatch is an
 :class:`InputError` unless ``skip_missing`` drops the cameras that have no image. A mask
 that selects no pixel is an :class:`InputError` naming its file.
