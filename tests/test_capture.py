@@ -7,7 +7,7 @@ import pytest
 
 from mitremesh.errors import InputError
 from mitremesh.io.camera import Camera, look_at, orbit_cameras
-from mitremesh.io.cameras import save_nerf
+from mitremesh.io.cameras import load_nerf, save_nerf
 from mitremesh.io.capture import default_split, detect_format, index_capture
 from mitremesh.io.colmap import save_colmap
 from mitremesh.io.images import write_image, write_mask
@@ -189,8 +189,6 @@ def test_nerf_clip_range_follows_the_scene_units(tmp_path):
             m[:3, 3] *= s
             scaled.append(c.with_c2w(m))
         save_nerf(tmp_path / f"t{s:g}.json", scaled, [f"{c.name}.png" for c in cams])
-    from mitremesh.io.cameras import load_nerf
-
     a, b = load_nerf(tmp_path / "t1.json").cameras, load_nerf(tmp_path / "t10.json").cameras
     assert b[0].near == pytest.approx(10 * a[0].near) and b[0].far == pytest.approx(10 * a[0].far)
     assert a[0].near == pytest.approx(2e-3) and a[0].far == pytest.approx(2e3)
