@@ -85,7 +85,8 @@ def run(args) -> int:
     source = args.capture if args.capture is not None else args.scene
     if source.is_file():  # a transforms.json / cameras.npz / scene.xml: its folder holds inputs
         inputs.append(source.parent)
-    check_output_path(args.out, inputs, files=RESULT_FILES)
+    extra = (f"refined.{args.format}",) if args.format != "ply" else ()
+    check_output_path(args.out, inputs, files=(*RESULT_FILES, *extra))
     capture, mesh = load_inputs(
         capture=args.capture,
         scene=args.scene,
