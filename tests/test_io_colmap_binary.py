@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from mitremesh.errors import FormatError, InputError
+from mitremesh.geometry import matrix_to_quat, quat_to_matrix
 from mitremesh.io.camera import Camera, orbit_cameras
-from mitremesh.io.capture import detect_format, load_capture
-from mitremesh.io.colmap import load_colmap, quat_to_rot, rot_to_quat, save_colmap
+from mitremesh.io.capture import detect_format
+from mitremesh.io.colmap import load_colmap, save_colmap
 from mitremesh.io.colmap_binary import (
     read_cameras_bin,
     read_images_bin,
@@ -17,6 +18,7 @@ from mitremesh.io.colmap_binary import (
     write_model_bin,
 )
 from mitremesh.io.images import write_image, write_mask
+from mitremesh.pipeline import load_capture
 
 
 def _cams():
@@ -46,7 +48,7 @@ def test_binary_round_trip_reprojects_and_matches_text(tmp_path):
         _, q, tr, cid, _ = raw[name]
         model, _, _, prm = intr[cid]
         assert model == "PINHOLE"
-        pc = pts @ quat_to_rot(q).T + tr
+        pc = pts @ quat_to_matrix(q).T + tr
         uv = np.stack(
             [prm[0] * pc[:, 0] / pc[:, 2] + prm[2], prm[1] * pc[:, 1] / pc[:, 2] + prm[3]], 1
         )
@@ -94,7 +96,7 @@ def test_distorted_camera_is_undistorted_images_and_masks(tmp_path):
         mask |= (ii - u) ** 2 + (jj - v) ** 2 < 2.5**2
     write_image(tmp_path / "images" / "a.png", np.clip(img, 0, 1))
     write_mask(tmp_path / "masks" / "a.png", mask)
-    q, t = rot_to_quat(w2c[:3, :3]), w2c[:3, 3]
+    q, t = matrix_to_quat(w2c[:3, :3]), w2c[:3, 3]
     prm = [cam.fx, cam.fy, cam.cx, cam.cy, *coeffs]
     write_model_bin(tmp_path / "sparse", {1: ("OPENCV", w, h, prm)}, [(1, q, t, 1, "a.png")])
     cap = load_capture(tmp_path, square=False)

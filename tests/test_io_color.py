@@ -10,9 +10,9 @@ import pytest
 from mitremesh.errors import InputError
 from mitremesh.io.camera import orbit_cameras
 from mitremesh.io.cameras import save_nerf
-from mitremesh.io.capture import load_capture
 from mitremesh.io.colmap import save_colmap
 from mitremesh.io.images import linear_to_srgb, read_raw, srgb_to_linear, write_image
+from mitremesh.pipeline import load_capture
 
 
 def _capture(root, suffix=".png", value=0.2):

@@ -16,9 +16,10 @@ from mitremesh.config import ChamferConfig, InitConfig
 from mitremesh.errors import FormatError, InputError
 from mitremesh.io.camera import orbit_cameras
 from mitremesh.io.cameras import GL_TO_CV
-from mitremesh.io.capture import detect_format, load_capture
+from mitremesh.io.capture import detect_format
 from mitremesh.io.images import write_image
 from mitremesh.mesh import Mesh
+from mitremesh.pipeline import load_capture
 
 R = 0.6
 W, H, FOV = 48, 36, 40.0
