@@ -1,4 +1,8 @@
-"""Atomic file writes: outputs never appear half-written and inputs are never clobbered."""
+"""Atomic file writes: outputs never appear half-written and inputs are never clobbered.
+
+Files get the permissions a plain ``open(path, "w")`` would give them (``0o666 & ~umask``),
+not the owner-only 0600 of :func:`tempfile.mkstemp`, so outputs can be shared.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +21,16 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     write_bytes_atomic(path, text.encode())
 
 
+def default_file_mode() -> int:
+    """``0o666 & ~umask``: the mode ``open(path, "w")`` gives a new file.
+
+    Reading the umask means setting it; it is restored at once.
+    """
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
     path = Path(path)
@@ -25,6 +39,7 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+            os.fchmod(fh.fileno(), default_file_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

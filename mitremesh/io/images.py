@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..atomic import write_bytes_atomic
+from ..atomic import default_file_mode, write_bytes_atomic
 from ..errors import FormatError, InputError
 
 log = logging.getLogger(__name__)
@@ -83,6 +83,7 @@ def _write_exr_openexr(path: Path, image: np.ndarray) -> None:
     try:
         with exr.File(header, channels) as f:
             f.write(tmp)
+        os.chmod(tmp, default_file_mode())  # mkstemp's 0600 -> what open() would give
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
