@@ -219,7 +219,9 @@ def test_cli_bind_and_deform(mi, tmp_path, capsys):
     from mitremesh.io.meshes import load_mesh, save_mesh
 
     mesh = bar()
+    (tmp_path / "run").mkdir()
     save_mesh(tmp_path / "bar.ply", mesh)
+    save_mesh(tmp_path / "run" / "bar.ply", mesh)
     assert (
         main(["bind", "--mesh", str(tmp_path / "bar.ply"), "--out", str(tmp_path / "g.ply")]) == 0
     )
@@ -230,9 +232,10 @@ def test_cli_bind_and_deform(mi, tmp_path, capsys):
     args = ["deform", "--mesh", str(tmp_path / "bar.ply"), "--gaussians", str(tmp_path / "g.ply"),
             "--displacement", str(tmp_path / "d.txt"), "--twist", "60", "--axis", "z",
             "--renders", str(tmp_path / "renders"), "--views", "1", "--res", "32"]  # fmt: skip
-    assert main(args) == 0
-    out_mesh = load_mesh(tmp_path / "bar_deformed.ply")
-    out_g = load_gaussians(tmp_path / "g_deformed.ply")
+    assert main(args + ["--out", str(tmp_path / "moved")]) == 0
+    assert f"writing into {tmp_path / 'moved'}/" in capsys.readouterr().out
+    out_mesh = load_mesh(tmp_path / "moved" / "bar.ply")
+    out_g = load_gaussians(tmp_path / "moved" / "g.ply")
     loaded = load_mesh(tmp_path / "bar.ply")
     _, expect = deform(loaded, g, lambda p: twist(p + d, 60, "z"))
     np.testing.assert_allclose(out_mesh.positions, twist(loaded.positions + d, 60, "z"), atol=1e-6)
@@ -242,6 +245,13 @@ def test_cli_bind_and_deform(mi, tmp_path, capsys):
         "after_00.png",
         "before_00.png",
     ]
+    # default: a new folder beside the mesh's folder; the inputs' folder gets nothing
+    before = sorted(p.name for p in (tmp_path / "run").iterdir())
+    assert main(["deform", "--mesh", str(tmp_path / "run" / "bar.ply"), "--scale", "2"]) == 0
+    assert f"writing into {tmp_path / 'run_deformed'}/" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == before
+    moved = load_mesh(tmp_path / "run_deformed" / "bar.ply")
+    np.testing.assert_allclose(np.ptp(moved.positions, 0), 2 * np.ptp(loaded.positions, 0), 1e-5)
     # clear errors, exit code 2
     assert main(["deform", "--mesh", str(tmp_path / "bar.ply")]) == 2
     assert "nothing to do" in capsys.readouterr().err

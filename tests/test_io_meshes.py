@@ -397,13 +397,13 @@ def test_deform_cli_format(tmp_path, capsys):
 
     from mitremesh.cli import main
 
-    save_mesh(tmp_path / "t.ply", tetra())
-    assert (
-        main(["deform", "--mesh", str(tmp_path / "t.ply"), "--twist", "30", "--format", "glb"]) == 0
-    )
-    tm = trimesh.load(tmp_path / "t_deformed.glb", force="mesh", process=False)
+    (tmp_path / "run").mkdir()
+    save_mesh(tmp_path / "run" / "t.ply", tetra())
+    args = ["deform", "--mesh", str(tmp_path / "run" / "t.ply"), "--twist", "30"]
+    assert main([*args, "--format", "glb"]) == 0  # default: <mesh folder>_deformed/<stem>.glb
+    tm = trimesh.load(tmp_path / "run_deformed" / "t.glb", force="mesh", process=False)
     assert len(tm.vertices) == 4 and len(tm.faces) == 4
-    args = ["deform", "--mesh", str(tmp_path / "t.ply"), "--twist", "30", "--format", "obj"]
+    args = [*args, "--format", "obj"]
     assert main([*args, "--out-mesh", str(tmp_path / "x.glb")]) == 2
     assert "does not match --format obj" in capsys.readouterr().err
     assert main([*args, "--out-mesh", str(tmp_path / "x.obj")]) == 0

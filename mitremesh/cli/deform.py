@@ -3,6 +3,12 @@
 Deformations given together are applied in this order: displacement file, scale, twist,
 bend. Twist and bend use ``--axis``; bend curves toward ``--toward`` (default: the next
 axis). Centres default to the mesh's bounding-box centre.
+
+Outputs go into a new folder, never next to the inputs: ``--out DIR`` (default: the mesh's
+folder name + ``_deformed``, beside it; e.g. ``out/run/refined.ply`` ->
+``out/run_deformed/refined.ply``), keeping the input file names (the mesh's stem with the
+``--format`` suffix, ply by default); ``--out-mesh`` / ``--out-gaussians`` name single
+files instead.
 """
 
 from __future__ import annotations
@@ -28,13 +34,22 @@ def _floats(text: str) -> list[float]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mesh", type=Path, required=True, help="rest mesh (PLY/OBJ)")
     p.add_argument("--gaussians", type=Path, help="3DGS PLY bound to the mesh (`mitremesh bind`)")
-    p.add_argument("--out-mesh", type=Path, help="default: <mesh>_deformed.<format>")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="output folder (default: <mesh folder>_deformed beside the mesh's folder)",
+    )
+    p.add_argument(
+        "--out-mesh", type=Path, help="deformed mesh file (default: OUT/<mesh stem>.<format>)"
+    )
     p.add_argument(
         "--format",
         choices=["ply", "obj", "glb"],
         help="mesh file format (default: the --out-mesh suffix, else ply)",
     )
-    p.add_argument("--out-gaussians", type=Path, help="default: <gaussians>_deformed.ply")
+    p.add_argument(
+        "--out-gaussians", type=Path, help="deformed Gaussians file (default: OUT/<gaussians name>)"
+    )
     d = p.add_argument_group("deformations")
     d.add_argument("--twist", type=float, metavar="DEG", help="twist angle over the extent")
     d.add_argument("--bend", type=float, metavar="DEG", help="bend angle over the extent")
@@ -111,6 +126,28 @@ def write_renders(folder: Path, pairs: dict, views: int, res: int) -> list[Path]
     return written
 
 
+def output_paths(args: argparse.Namespace) -> list[Path]:
+    """[mesh output] (+ [Gaussians output]): in ``--out`` or the default new folder,
+    checked (writable, not an input) before any work."""
+    from ..atomic import check_output_path
+    from ..errors import InputError
+
+    fmt = args.format or (args.out_mesh.suffix[1:].lower() if args.out_mesh else "ply")
+    if args.out_mesh is not None and args.out_mesh.suffix.lower() != f".{fmt}":
+        raise InputError(f"--out-mesh {args.out_mesh}: suffix does not match --format {fmt}")
+    folder = args.out
+    if folder is None:
+        parent = args.mesh.resolve().parent
+        folder = parent.with_name(f"{parent.name}_deformed")
+    check_output_path(folder, [args.mesh, args.gaussians])
+    outs = [args.out_mesh or folder / f"{args.mesh.stem}.{fmt}"]
+    if args.gaussians is not None:
+        outs.append(args.out_gaussians or folder / args.gaussians.name)
+    for o, flag in zip(outs, ("--out-mesh", "--out-gaussians")):
+        check_output_path(o, [args.mesh, args.gaussians], folder=False, flag=flag)
+    return outs
+
+
 def run(args: argparse.Namespace) -> int:
     from ..atomic import check_output_path
     from ..errors import InputError
@@ -118,14 +155,8 @@ def run(args: argparse.Namespace) -> int:
     from ..io.gaussian_ply import load_gaussians, save_gaussians
     from ..io.meshes import load_mesh, save_mesh
 
-    fmt = args.format or (args.out_mesh.suffix[1:].lower() if args.out_mesh else "ply")
-    out_mesh = args.out_mesh or args.mesh.with_name(f"{args.mesh.stem}_deformed.{fmt}")
-    if out_mesh.suffix.lower() != f".{fmt}":
-        raise InputError(f"--out-mesh {out_mesh}: suffix does not match --format {fmt}")
-    outs = [out_mesh] + ([args.out_gaussians or args.gaussians.with_name(
-        f"{args.gaussians.stem}_deformed.ply")] if args.gaussians else [])  # fmt: skip
-    for o, flag in zip(outs, ("--out-mesh", "--out-gaussians")):
-        check_output_path(o, [args.mesh, args.gaussians], folder=False, flag=flag)
+    outs = output_paths(args)
+    out_mesh = outs[0]
     if args.renders is not None:
         check_output_path(args.renders, [args.mesh, args.gaussians], flag="--renders")
     mesh = load_mesh(args.mesh)
@@ -137,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(e, InputError):
             raise
         raise InputError(f"deform: {e}") from None
+    print(f"writing into {out_mesh.parent}/ (inputs are left where they are)")
     save_mesh(out_mesh, moved_mesh)
     print(f"{out_mesh}: deformed mesh ({moved_mesh.V} vertices)")
     if moved_g is not None:
