@@ -168,23 +168,40 @@ def make_tables(tables: dict[str, dict[str, Job]]) -> tuple[dict, str]:
     return out, md
 
 
-def main(argv=None) -> int:
+#: settings of the full and of the --quick run (an explicit option wins over both).
+FULL = {"scenes": list(SCENES), "iterations": 120, "res": 64}
+QUICK = {"scenes": ["band", "cup"], "iterations": 60, "res": 48}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """Command line -> settings; ``--quick`` only fills what was not given explicitly."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("out/paper"))
-    p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
+    p.add_argument("--scenes", nargs="+", choices=SCENES, help=f"default {FULL['scenes']}")
     p.add_argument("--ablation-scene", default="band", choices=SCENES)
     p.add_argument("--views", type=int, default=16)
-    p.add_argument("--res", type=int, default=64)
-    p.add_argument("--iterations", type=int, default=120)
+    p.add_argument("--res", type=int, help=f"image size (default {FULL['res']})")
+    p.add_argument("--iterations", type=int, help=f"steps (default {FULL['iterations']})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2, help="runs in parallel")
     p.add_argument("--eval", action="store_true", help="also write an HTML report per run")
-    p.add_argument("--quick", action="store_true", help="2 scenes, 60 steps, 48 px")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="defaults 2 scenes, 60 steps, 48 px (explicit --scenes/--iterations/--res win)",
+    )
     args = p.parse_args(argv)
-    if args.quick:
-        args.scenes, args.iterations, args.res = ["band", "cup"], 60, 48
+    defaults = QUICK if args.quick else FULL
+    for key, value in defaults.items():
+        if getattr(args, key) is None:
+            setattr(args, key, list(value) if isinstance(value, list) else value)
     if args.ablation_scene not in args.scenes:
         args.scenes.append(args.ablation_scene)
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     t0 = time.perf_counter()
     tables = build_jobs(args)
     unique = {j.name: j for t in tables.values() for j in t.values()}

@@ -115,6 +115,26 @@ def test_finished_jobs_are_skipped_and_bad_jobs_fail(tmp_path):
     assert "scene" in res[0]["error"] and "not found" in res[0]["error"]
 
 
+def test_list_says_what_each_job_will_do(tmp_path, capsys):
+    from mitremesh.cli import main
+
+    manifest = _write(tmp_path)
+    jobs = batch.load_manifest(manifest)
+    assert [batch.job_state(j) for j in jobs] == ["todo", "todo"]
+    _fake_finished(jobs[0], 4)
+    Path(jobs[1].out).mkdir(parents=True)
+    (Path(jobs[1].out) / "checkpoint.npz").write_bytes(b"")
+    assert main(["batch", str(manifest), "--list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[:2] for line in lines] == [["full", "finished"], ["no_geo", "resume"]]
+    os.unlink(Path(jobs[0].out) / "eval" / "metrics.json")
+    assert batch.job_state(jobs[0]) == "eval"
+    spec = batch._spec(jobs[1], batch.job_config(jobs[1]))
+    spec["args"] = ["--no-flips"]
+    (Path(jobs[1].out) / "job.json").write_text(json.dumps(spec))
+    assert batch.job_state(jobs[1]) == "restart"  # other settings: the checkpoint is not used
+
+
 @pytest.fixture(scope="module")
 def scene_dir(tmp_path_factory, mi):
     from mitremesh.scenegen import SceneConfig, make_scene

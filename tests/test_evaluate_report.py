@@ -27,7 +27,8 @@ def _fake_stats() -> dict:
     steps = [
         {"step": s, "rgb": 0.2 / s, "geo": 0.01, "total": 0.2 / s + 0.01} for s in range(1, 21)
     ]
-    return {"steps": steps, "vertices": [[0, 1000], [10, 1400], [20, 1500]], "seconds": {}}
+    seconds = {"total": 12.5, "render": 4.0, "segments": [5.0, 7.5]}  # a resumed run
+    return {"steps": steps, "vertices": [[0, 1000], [10, 1400], [20, 1500]], "seconds": seconds}
 
 
 def test_held_out_views_follow_the_capture_split(scene):
@@ -63,6 +64,16 @@ def test_evaluate_mesh_ranks_gt_above_initial(scene, tmp_path):
     assert saved["evaluated"]["vertices"] == gt.V
     page = (tmp_path / "report.html").read_text()
     _check_self_contained(page, n_views=2, initial=True, plots=2)
+    # labels say what each number is; the held-out table compares masked PSNR too
+    for label in ("Chamfer accuracy", "Chamfer completeness", "Chamfer distance (mean)"):
+        assert f">{label}<" in page
+    assert "Chamfer chamfer" not in page
+    head = re.search(r"<h2>Held-out views</h2><table><tr>(.*?)</tr>", page).group(1)
+    cols = re.findall(r"<th[^>]*>([^<]*)</th>", head)
+    assert cols == ["view", "psnr initial", "psnr", "ssim", "psnr masked initial", "psnr masked"]
+    first = f"{ini['per_view'][0]['psnr_masked']:.4g}"
+    assert f"<td>{first}</td>" in page
+    assert "refinement time: 12.5 s (2 segments: 5.0 + 7.5 s)" in page
 
 
 def _check_self_contained(page: str, n_views: int, initial: bool, plots: int) -> None:

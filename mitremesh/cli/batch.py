@@ -34,18 +34,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: 'local', 'auto' or ray://...")
     p.add_argument("--cpus-per-job", type=float, default=1.0, help="Ray CPUs per job (1)")
     p.add_argument("--summary", type=Path, help="status file (default: MANIFEST dir/batch.json)")
-    p.add_argument("--list", action="store_true", help="show the jobs and their state; run none")
+    p.add_argument(
+        "--list",
+        action="store_true",
+        help="show each job's state (finished, eval, resume, restart, todo); run none",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
-    from ..evaluate.batch import is_finished, load_manifest, run_batch
+    from ..evaluate.batch import job_state, load_manifest, run_batch
 
     jobs = load_manifest(args.manifest)
     if args.list:
         for job in jobs:
-            state = "finished" if is_finished(job) else "todo"
-            print(f"{job.name:24s} {state:9s} {job.out}")
+            print(f"{job.name:24s} {job_state(job):9s} {job.out}")
         return 0
     summary = args.summary or args.manifest.parent / "batch.json"
     results = run_batch(

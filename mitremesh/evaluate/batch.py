@@ -253,6 +253,26 @@ def _failed(status: dict, stage: str, rc: int, log_path: Path) -> dict:
     return {**status, "status": "failed", "stage": stage, "rc": rc, "error": _tail(log_path)}
 
 
+def job_state(job: Job, cfg: RefineConfig | None = None) -> str:
+    """What running the job will do now.
+
+    Returns:
+        ``finished`` (skipped), ``eval`` (refined; only the evaluation runs), ``resume``
+        (continues from its checkpoint), ``restart`` (settings changed since the outputs
+        were made: starts over; a checkpoint of other settings is never continued) or
+        ``todo`` (nothing there yet).
+    """
+    cfg = cfg or job_config(job)
+    if is_finished(job, cfg):
+        return "finished"
+    out = Path(job.out)
+    if spec_changed(job, cfg):
+        return "restart"
+    if _refined(out, cfg.iterations):
+        return "eval"
+    return "resume" if (out / "checkpoint.npz").is_file() else "todo"
+
+
 def run_job(job: Job | dict) -> dict:
     """Run one job (skipping it when finished); returns a JSON-ready status dict.
 
@@ -264,18 +284,17 @@ def run_job(job: Job | dict) -> dict:
     out = Path(job.out)
     status = {"name": job.name, "out": job.out, "pid": os.getpid()}
     cfg = job_config(job)
-    if is_finished(job, cfg):
+    state = job_state(job, cfg)
+    if state == "finished":
         return {**status, "status": "skipped", **_summary(job)}
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "job.log"
-    changed = spec_changed(job, cfg)
-    if changed:
+    if state == "restart":
         log.info("job %s: settings changed since the last run; starting over", job.name)
-    if changed or not _refined(out, cfg.iterations):
+    if state != "eval":
         config_mod.save(cfg, out / JOB_CONFIG)
         write_text_atomic(out / JOB_SPEC, json.dumps(_spec(job, cfg), indent=1))
-        # a checkpoint of other settings must not be continued
-        resume = (out / "checkpoint.npz").is_file() and not changed
+        resume = state == "resume"
         status["resumed"] = resume
         rc = _run(refine_command(job, resume), log_path)
         if rc != 0:

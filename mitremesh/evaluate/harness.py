@@ -143,6 +143,14 @@ def _dtu(capture, mesh: Mesh, ref: DTUReference, cfg: EvalConfig) -> dict:
     return evaluate_dtu(mesh, ref, cfg.dtu, cams, masks, scale)
 
 
+#: key of :func:`~mitremesh.evaluate.dtc.chamfer_scaled` -> report label.
+CHAMFER_LABELS = {
+    "accuracy": "Chamfer accuracy",
+    "completeness": "Chamfer completeness",
+    "chamfer": "Chamfer distance (mean)",
+}
+
+
 def _rows(result: dict) -> list[tuple]:
     """(name, initial, evaluated, higher_is_better) rows of the report's metrics table."""
     r, g = result["render"], result["geometry"]
@@ -165,8 +173,8 @@ def _rows(result: dict) -> list[tuple]:
     for k, higher in (("psnr", True), ("ssim", True), ("psnr_masked", True)):
         add(k.replace("_", " "), lambda m, k=k: r[m][k], higher)
     add("ssim masked", lambda m: r[m]["ssim_masked"], True)
-    for k in ("accuracy", "completeness", "chamfer"):
-        add(f"Chamfer {k}", lambda m, k=k: g[m]["chamfer"][k], False)
+    for k, label in CHAMFER_LABELS.items():
+        add(label, lambda m, k=k: g[m]["chamfer"][k], False)
     add("F-score", lambda m: g[m]["chamfer"]["fscore"], True)
     add("Chamfer vs GT depth", lambda m: g[m]["gt_depth"]["chamfer"]["chamfer"], False)
     add("depth error / diagonal", lambda m: g[m]["gt_depth"]["depth_abs_diag"], False)
@@ -181,10 +189,13 @@ def _page(capture, result: dict, renders: dict, stats: dict, cfg: EvalConfig) ->
     ev = result["render"]["evaluated"]["per_view"]
     per_view = []
     for i, row in enumerate(ev):
+        init = result["render"]["initial"]["per_view"][i] if "initial" in result["render"] else {}
         line = {"view": row["view"], "name": row["name"]}
-        if "initial" in result["render"]:
-            line["psnr initial"] = result["render"]["initial"]["per_view"][i]["psnr"]
+        if "psnr" in init:
+            line["psnr initial"] = init["psnr"]
         line["psnr"], line["ssim"] = row["psnr"], row["ssim"]
+        if "psnr_masked" in init:
+            line["psnr masked initial"] = init["psnr_masked"]
         if "psnr_masked" in row:
             line["psnr masked"] = row["psnr_masked"]
         per_view.append(line)
@@ -202,6 +213,9 @@ def _page(capture, result: dict, renders: dict, stats: dict, cfg: EvalConfig) ->
     if "refine" in result and "seconds" in result["refine"]:
         sec = result["refine"]["seconds"]
         meta["refinement time"] = f"{sec.get('total', float('nan')):.1f} s"
+        if len(sec.get("segments", ())) > 1:  # resumed / extended: the sum of the segments
+            parts = " + ".join(f"{t:.1f}" for t in sec["segments"])
+            meta["refinement time"] += f" ({len(sec['segments'])} segments: {parts} s)"
     cover = result.get("refine", {}).get("coverage")
     if cover:
         meta["initial vertices seen by no training view"] = (

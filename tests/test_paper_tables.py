@@ -1,0 +1,28 @@
+"""scripts/paper_tables.py: --quick fills defaults, never replaces explicit options."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "paper_tables.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("paper_tables", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_quick_keeps_explicit_scenes_and_iterations():
+    pt = _script()
+    a = pt.parse_args(["--quick", "--scenes", "bumpy", "--iterations", "7"])
+    assert a.scenes == ["bumpy", "band"]  # + the ablation scene
+    assert a.iterations == 7 and a.res == 48
+    a = pt.parse_args(["--quick", "--res", "32"])
+    assert a.scenes == ["band", "cup"] and a.iterations == 60 and a.res == 32
+    a = pt.parse_args([])
+    assert a.scenes == ["band", "bumpy", "cup", "lit"] and (a.iterations, a.res) == (120, 64)
+    a = pt.parse_args(["--scenes", "cup", "--ablation-scene", "cup"])
+    assert a.scenes == ["cup"]
