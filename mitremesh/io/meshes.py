@@ -168,14 +168,18 @@ def _mesh_from_ply(path: Path, report: list[str]) -> Mesh:
     return Mesh(positions, faces, attrs)
 
 
-def _ply_columns(mesh: Mesh, double: bool, suffix_scalars: bool) -> dict[str, np.ndarray]:
+def _ply_columns(
+    mesh: Mesh, double: bool, suffix_scalars: bool, float_colors: bool = False
+) -> dict[str, np.ndarray]:
     ftype = np.float64 if double else np.float32
     cols: dict[str, np.ndarray] = {
         k: mesh.positions[:, i].astype(ftype) for i, k in enumerate("xyz")
     }
     taken = set(cols)
     for name, col in mesh.attrs.items():
-        if name == "color" and col.shape[1] == 3:
+        if name == "color" and col.shape[1] == 3 and float_colors:
+            new = dict(zip(("red", "green", "blue"), np.clip(col, 0.0, 1.0).astype(ftype).T))
+        elif name == "color" and col.shape[1] == 3:
             rgb = np.round(np.clip(col, 0.0, 1.0) * 255.0).astype(np.uint8)
             new = dict(zip(("red", "green", "blue"), rgb.T))
         elif name in _FIXED and col.shape[1] == len(_FIXED[name]):
@@ -319,6 +323,7 @@ def save_mesh(
     binary: bool = True,
     double: bool = False,
     suffix_scalars: bool = False,
+    float_colors: bool = False,
 ) -> None:
     """Write a mesh atomically as PLY (all attributes), OBJ or GLB (positions and colours).
 
@@ -329,6 +334,8 @@ def save_mesh(
         double: write positions and attributes as float64 instead of float32.
         suffix_scalars: write 1-channel attributes as ``name_0`` (Mitsuba 3.9 ignores
             columns without a ``_<i>`` suffix) instead of ``name``; both read back as ``name``.
+        float_colors: write ``red green blue`` as floats in [0, 1] (Mitsuba-ready: its PLY
+            loader then gives a [0, 1] ``vertex_color``; most viewers ignore float colours).
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -337,7 +344,7 @@ def save_mesh(
         if mesh.V and mesh.V - 1 > np.iinfo(np.int32).max:  # pragma: no cover
             faces = mesh.faces.astype(np.uint32)
         elements = {
-            "vertex": _ply_columns(mesh, double, suffix_scalars),
+            "vertex": _ply_columns(mesh, double, suffix_scalars, float_colors),
             "face": {"vertex_indices": faces},
         }
         write_ply(path, elements, binary=binary, comments=("written by mitremesh",))

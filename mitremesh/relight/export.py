@@ -26,7 +26,7 @@ from ..atomic import write_text_atomic
 from ..io.camera import Camera
 from ..io.ply import write_ply
 from ..mesh import Mesh
-from ..render.sensors import sensor_to_world
+from ..render.scene_xml import matrix_text, sensor_xml
 from .scene import MI_ATTRS, Envmap, material_arrays
 
 MESH_FILE = "mesh.ply"
@@ -57,38 +57,6 @@ def write_mitsuba_ply(path: str | os.PathLike, mesh: Mesh) -> None:
     )
 
 
-def _matrix(m: np.ndarray) -> str:
-    return " ".join(f"{float(x):.9g}" for x in np.asarray(m, dtype=np.float64).ravel())
-
-
-def _sensor_xml(cam: Camera, ident: str) -> str:
-    fov = float(np.degrees(2.0 * np.arctan(0.5 * cam.width / cam.fx)))
-    ppx = (0.5 * cam.width - cam.cx) / cam.width
-    ppy = (0.5 * cam.height - cam.cy) / cam.height
-    return f"""    <sensor type="perspective" id={quoteattr(ident)}>
-        <float name="fov" value="{fov:.9g}"/>
-        <string name="fov_axis" value="x"/>
-        <float name="principal_point_offset_x" value="{ppx:.9g}"/>
-        <float name="principal_point_offset_y" value="{ppy:.9g}"/>
-        <float name="near_clip" value="{cam.near:.9g}"/>
-        <float name="far_clip" value="{cam.far:.9g}"/>
-        <transform name="to_world">
-            <matrix value="{_matrix(sensor_to_world(cam))}"/>
-        </transform>
-        <sampler type="independent">
-            <integer name="sample_count" value="$spp"/>
-        </sampler>
-        <film type="hdrfilm">
-            <integer name="width" value="{cam.width}"/>
-            <integer name="height" value="{cam.height}"/>
-            <string name="pixel_format" value="rgb"/>
-            <boolean name="sample_border" value="true"/>
-            <rfilter type="box"/>
-        </film>
-    </sensor>
-"""
-
-
 def scene_xml(
     cameras: Sequence[Camera],
     envmap: Envmap,
@@ -106,9 +74,7 @@ def scene_xml(
         "            </texture>\n"
         for name, (attr, _) in MI_ATTRS.items()
     )
-    sensors = "".join(
-        _sensor_xml(cam, cam.name or f"view_{i:03d}") for i, cam in enumerate(cameras)
-    )
+    sensors = "".join(sensor_xml(cam, cam.name or f"view_{i:03d}") for i, cam in enumerate(cameras))
     hide = "true" if hide_emitters else "false"
     return f"""<?xml version="1.0" encoding="utf-8"?>
 <!-- Written by mitremesh: per-vertex principled materials under an environment map.
@@ -134,7 +100,7 @@ def scene_xml(
         <string name="filename" value={quoteattr(envmap_file)}/>
         <float name="scale" value="{float(envmap.scale):.9g}"/>
         <transform name="to_world">
-            <matrix value="{_matrix(envmap.to_world)}"/>
+            <matrix value="{matrix_text(envmap.to_world)}"/>
         </transform>
     </emitter>
 </scene>

@@ -1,4 +1,7 @@
-"""Mitsuba scene XML as input: its perspective sensors as Cameras, its first mesh as a Mesh.
+"""Mitsuba scene XML both ways: read sensors/mesh/photos of a scene, write one for a capture.
+
+**Reading** (:func:`load_scene`, what ``refine --scene`` and ``load_capture(x.xml)`` use):
+its perspective sensors as Cameras, its first mesh as a Mesh.
 
 The scene is loaded with ``mi.load_file`` (after :func:`mitremesh.backend.ensure`), so every
 transform form, default and include Mitsuba accepts works. Each ``perspective`` sensor
@@ -19,28 +22,53 @@ Other sensor types are skipped with a warning.
 sensor has no id or no such file, by sorted file order (then the image count must equal
 the sensor count). Masks likewise from ``<xml folder>/masks/``, else the images' alpha.
 This is what :func:`mitremesh.load_capture` uses for a ``.xml`` path (:func:`index_scene`).
+The held-out views are the sensor indices of a top-level ``<default
+name="mitremesh_test_views" value="0,8,16"/>`` (Mitsuba ignores an unused default), else
+every 8th sensor.
+
+**Mesh colours.** Mitsuba's PLY loader keeps uchar ``red/green/blue`` as 0..255 values, so
+a ``mesh_attribute`` texture reading them needs ``<float name="scale" value="1/255"/>``
+(written as a decimal); float colour columns load in [0, 1] and need no scale. The mesh's
+colours are read as Mitsuba renders them: ``vertex_color`` times the scale of the BSDF's
+``mesh_attribute`` reflectance; without such a scale, values above 1 are divided by 255.
+
+**Writing** (:func:`export_capture_scene`, ``mitremesh export-scene``): one sensor per view
+(id = the view's name, made XML-safe and unique), its photo as ``images/<id>.png`` (alpha
+= mask), the mesh PLY with a ``diffuse`` BSDF whose reflectance is the ``vertex_color``
+``mesh_attribute`` (scaled by 1/255 for uchar colours), and the ``vcolor_projective``
+integrator: ``refine --scene`` on the file sees the capture's cameras, photos, masks,
+split and mesh exactly.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from .. import backend
+from ..atomic import write_text_atomic
 from ..errors import FormatError, InputError
 from ..io import capture as capmod
 from ..io.camera import Camera
 from ..io.cameras import check_rigid
-from ..io.images import IMAGE_SUFFIXES
+from ..io.images import IMAGE_SUFFIXES, write_image
+from ..io.meshes import save_mesh
 from ..mesh import Mesh, validate
+from .sensors import sensor_to_world
 
 log = logging.getLogger(__name__)
 
 _MI_TO_CV = np.diag([-1.0, -1.0, 1.0, 1.0])  # its own inverse (see render/sensors.py)
+TEST_VIEWS = "mitremesh_test_views"
+UCHAR_SCALE = 1.0 / 255.0
 
 
 @dataclass
@@ -90,8 +118,26 @@ def sensor_camera(sensor, name: str = "") -> Camera:
     )
 
 
+def color_scale(shape) -> float | None:
+    """The ``scale`` of the shape BSDF's ``mesh_attribute`` reflectance, if it has one."""
+    import mitsuba as mi
+
+    bsdf = shape.bsdf()
+    if bsdf is None:
+        return None
+    p = mi.traverse(bsdf)
+    for key in ("reflectance.scale", "base_color.scale"):
+        if key in p.keys():
+            return _scalar(p[key])
+    return None
+
+
 def mesh_from_shape(shape, source: str, report: list[str]) -> Mesh:
-    """A loaded Mitsuba mesh shape -> Mesh (``vertex_color`` -> ``color`` in [0, 1])."""
+    """A loaded Mitsuba mesh shape -> Mesh (``vertex_color`` -> ``color`` in [0, 1]).
+
+    The colour is what Mitsuba renders: ``vertex_color`` times the reflectance texture's
+    ``scale`` (see the module doc); 0..255 data without a scale is divided by 255.
+    """
     import mitsuba as mi
 
     p = mi.traverse(shape)
@@ -102,7 +148,11 @@ def mesh_from_shape(shape, source: str, report: list[str]) -> Mesh:
         col = np.asarray(p["vertex_color"], dtype=np.float64)
         k = col.size // max(len(pos), 1)
         col = col.reshape(len(pos), k)[:, :3]
-        if col.size and col.max() > 1.0 + 1e-6:
+        scale = color_scale(shape)
+        if scale is not None and scale != 1.0:
+            report.append(f"vertex_color times the texture scale {scale:.6g}")
+            col = col * scale
+        elif col.size and col.max() > 1.0 + 1e-6:
             # Mitsuba keeps uchar PLY colours as 0..255 values.
             report.append("vertex_color in 0..255 divided by 255")
             col = col / 255.0
@@ -174,6 +224,29 @@ def load_scene(path: str | os.PathLike, **params) -> SceneInput:
     return SceneInput(cams, mesh, images, masks, meta)
 
 
+def test_views(path: Path, count: int) -> list[int] | None:
+    """The held-out sensor indices of ``<default name="mitremesh_test_views">``, or None."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return None  # Mitsuba has already accepted the file; includes etc. stay its job
+    for el in root.findall("default"):
+        if el.get("name") != TEST_VIEWS:
+            continue
+        text = (el.get("value") or "").replace(",", " ").split()
+        try:
+            ids = sorted({int(t) for t in text})
+        except ValueError:
+            ids = [-1]
+        if any(not 0 <= i < count for i in ids):
+            raise InputError(
+                f"{path}: default {TEST_VIEWS!r} must list sensor indices in [0, {count}), "
+                f"got {el.get('value')!r}"
+            )
+        return ids
+    return None
+
+
 def index_scene(path: str | os.PathLike, skip_missing: bool = False) -> capmod.CaptureIndex:
     """The :class:`~mitremesh.io.capture.CaptureIndex` of a scene ``.xml`` (read once).
 
@@ -190,5 +263,184 @@ def index_scene(path: str | os.PathLike, skip_missing: bool = False) -> capmod.C
         p if p is not None else folder / f"{c.name}.png" for p, c in zip(sc.image_paths, sc.cameras)
     ]
     meta = {**sc.meta, "scene_mesh": sc.mesh}
-    idx = capmod.CaptureIndex("mitsuba", path.parent, sc.cameras, paths, sc.mask_paths, None, meta)
+    test = test_views(path, len(sc.cameras))
+    idx = capmod.CaptureIndex("mitsuba", path.parent, sc.cameras, paths, sc.mask_paths, test, meta)
     return capmod.with_format(capmod.drop_missing(idx, str(path), skip_missing), "mitsuba")
+
+
+# -- writing ----------------------------------------------------------------------------
+def matrix_text(m: np.ndarray) -> str:
+    """A 4x4 matrix as the ``value`` of a scene-XML ``<matrix>`` (row-major)."""
+    return " ".join(f"{float(x):.9g}" for x in np.asarray(m, dtype=np.float64).ravel())
+
+
+def sensor_xml(cam: Camera, ident: str, spp: int | str = "$spp", film_extra: str = "") -> str:
+    """A ``perspective`` sensor element equal to ``cam`` (as :func:`sensor_dict` builds it).
+
+    Args:
+        cam: the camera.
+        ident: the sensor id.
+        spp: sample count (an int, or a ``$name`` parameter of the scene).
+        film_extra: more lines inside the ``hdrfilm`` element.
+    """
+    fov = float(np.degrees(2.0 * np.arctan(0.5 * cam.width / cam.fx)))
+    ppx = (0.5 * cam.width - cam.cx) / cam.width
+    ppy = (0.5 * cam.height - cam.cy) / cam.height
+    return f"""    <sensor type="perspective" id={quoteattr(ident)}>
+        <float name="fov" value="{fov:.9g}"/>
+        <string name="fov_axis" value="x"/>
+        <float name="principal_point_offset_x" value="{ppx:.9g}"/>
+        <float name="principal_point_offset_y" value="{ppy:.9g}"/>
+        <float name="near_clip" value="{cam.near:.9g}"/>
+        <float name="far_clip" value="{cam.far:.9g}"/>
+        <transform name="to_world">
+            <matrix value="{matrix_text(sensor_to_world(cam))}"/>
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="{spp}"/>
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="{cam.width}"/>
+            <integer name="height" value="{cam.height}"/>
+            <string name="pixel_format" value="rgb"/>
+            <boolean name="sample_border" value="true"/>
+            <rfilter type="box"/>
+{film_extra}        </film>
+    </sensor>
+"""
+
+
+def sensor_ids(names: Sequence[str]) -> list[str]:
+    """XML-safe, unique sensor ids from view names (the image file stems they match)."""
+    ids: list[str] = []
+    for i, name in enumerate(names):
+        base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(name).stem if name else "") or f"view_{i:03d}"
+        if not base[0].isalpha():
+            base = f"view_{base}"
+        ident, k = base, 1
+        while ident in ids:
+            ident, k = f"{base}_{k}", k + 1
+        ids.append(ident)
+    return ids
+
+
+def vcolor_scene_xml(
+    cameras: Sequence[Camera],
+    ids: Sequence[str],
+    mesh_file: str,
+    scale: float,
+    test_ids: Sequence[int] = (),
+    background: Sequence[float] = (0.0, 0.0, 0.0),
+    spp: int = 4,
+    name: str = "scene.xml",
+) -> str:
+    """XML text of a vertex-coloured mesh seen by ``cameras`` (``vcolor_projective``).
+
+    Args:
+        cameras, ids: one sensor per camera with that id.
+        mesh_file: PLY path relative to the XML.
+        scale: ``scale`` of the ``vertex_color`` texture (1/255 for uchar colours).
+        test_ids: held-out sensor indices (the ``mitremesh_test_views`` default).
+        background: the integrator's background colour.
+        spp: default of the ``$spp`` parameter.
+        name: the file name quoted in the header comment.
+    """
+    sensors = "".join(sensor_xml(c, i) for c, i in zip(cameras, ids))
+    bg = ", ".join(f"{float(b):.9g}" for b in background)
+    tests = ",".join(str(int(i)) for i in test_ids)
+    return f"""<?xml version="1.0" encoding="utf-8"?>
+<!-- Written by mitremesh export-scene: a vertex-coloured mesh and its calibrated photos.
+     Photos: images/<sensor id>.png (alpha = mask). Refine with:
+         mitremesh refine --scene {name} --out OUT
+     Render in Python after mitremesh.backend.ensure() (registers vcolor_projective):
+         mi.render(mi.load_file("{name}"), sensor=0) -->
+<scene version="3.0.0">
+    <default name="spp" value="{int(spp)}"/>
+    <default name="{TEST_VIEWS}" value="{tests}"/>
+
+    <integrator type="vcolor_projective">
+        <rgb name="background" value="{bg}"/>
+    </integrator>
+
+{sensors}
+    <shape type="ply" id="object">
+        <string name="filename" value={quoteattr(mesh_file)}/>
+        <bsdf type="diffuse">
+            <texture type="mesh_attribute" name="reflectance">
+                <string name="name" value="vertex_color"/>
+                <float name="scale" value="{scale:.17g}"/>
+            </texture>
+        </bsdf>
+    </shape>
+</scene>
+"""
+
+
+def _photo_bits(image: np.ndarray) -> tuple[str, int]:
+    """(suffix, bits) that store ``image`` without loss: 8-bit PNG, 16-bit PNG or EXR."""
+    if image.size and (image.min() < 0 or image.max() > 1):
+        return ".exr", 32
+    if np.allclose(image * 255.0, np.round(image * 255.0), atol=1e-3):
+        return ".png", 8
+    return ".png", 16
+
+
+def write_photos(folder: Path, views: Sequence, ids: Sequence[str]) -> list[Path]:
+    """``folder/<id>.png|.exr`` per view: its image as loaded, alpha = its mask."""
+    written = []
+    for view, ident in zip(views, ids):
+        img = view.image
+        if view.mask is not None:
+            img = np.concatenate([img, view.mask[..., None].astype(np.float32)], axis=2)
+        suffix, bits = _photo_bits(view.image)
+        path = folder / f"{ident}{suffix}"
+        write_image(path, img, bits=bits if suffix == ".png" else 8)
+        written.append(path)
+    return written
+
+
+def export_capture_scene(
+    capture,
+    mesh: Mesh,
+    xml_path: str | os.PathLike,
+    float_colors: bool = False,
+    background: Sequence[float] = (0.0, 0.0, 0.0),
+    spp: int = 4,
+) -> Path:
+    """Write ``xml_path``, ``<its folder>/images/`` and the mesh PLY for a capture.
+
+    Args:
+        capture: the loaded capture (cameras, photos, masks and split are written).
+        mesh: the mesh; ``color`` (V, 3) in [0, 1] becomes ``vertex_color`` (grey if none).
+        xml_path: the scene file; the mesh goes next to it as ``<stem>_mesh.ply``.
+        float_colors: float colour columns (scale 1) instead of uchar (scale 1/255).
+        background, spp: integrator background and default sample count.
+
+    Returns:
+        ``xml_path``.
+    """
+    xml_path = Path(xml_path)
+    folder = xml_path.parent
+    images = folder / "images"
+    if images.is_dir() and any(images.iterdir()):
+        raise InputError(f"{images}: already holds files; export into an empty folder")
+    ids = sensor_ids([v.name for v in capture.views])
+    write_photos(images, capture.views, ids)
+    colors = mesh.attrs.get("color")
+    if colors is None:
+        colors = np.full((mesh.V, 3), 0.5)
+    mesh_file = f"{xml_path.stem}_mesh.ply"
+    save_mesh(folder / mesh_file, Mesh(mesh.positions, mesh.faces, {"color": colors}),
+              float_colors=float_colors)  # fmt: skip
+    xml = vcolor_scene_xml(
+        capture.cameras,
+        ids,
+        mesh_file,
+        1.0 if float_colors else UCHAR_SCALE,
+        capture.test_ids,
+        background,
+        spp,
+        xml_path.name,
+    )
+    write_text_atomic(xml_path, xml)
+    return xml_path
