@@ -25,24 +25,53 @@ def inputs(tmp_path_factory):
 
 
 def test_relight_with_r3dg_cloud(inputs, mi, capsys):
+    from mitremesh.procedural.sky import sky_envmap
+
     d, gt = inputs
     out = d / "out"
+    mi.Bitmap(np.ascontiguousarray(0.5 * sky_envmap(32), dtype=np.float32)).write(
+        str(d / "dim.exr")
+    )
     code = main(["relight", "--mesh", str(d / "mesh.ply"), "--materials", str(d / "r3dg.ply"),
-                 "--envmap", "sky", "--out", str(out), "--views", "2", "--res", "24",
-                 "--spp", "4", "--rotation", "45"])  # fmt: skip
+                 "--envmap", "sky", "--envmap", str(d / "dim.exr"), "--out", str(out),
+                 "--views", "2", "--res", "24", "--spp", "4", "--rotation", "45"])  # fmt: skip
     assert code == 0
+    printed = capsys.readouterr().out
+    assert "not fitted (fit_iterations: 0)" in printed and "--capture DIR" in printed
+    assert "up axis y (default without --capture); env-map orientation mitsuba" in printed
     summary = json.loads((out / "relight.json").read_text())
     assert summary["transfer"]["method"] == "knn" and summary["views"] == 2
+    assert summary["fit_iterations"] == 0 and summary["up"] == "y"
+    # every --envmap is in the exported scene: the first by default, the others by -D
+    folder = out / "scene"
+    assert {"envmap.exr", "envmap_dim.exr"} <= {p.name for p in folder.iterdir()}
+    text = (folder / "scene.xml").read_text()
+    assert "mitsuba -D envmap=envmap_dim.exr" in text
+    sky = np.asarray(mi.render(mi.load_file(str(folder / "scene.xml"), spp=4), seed=1))
+    dim = mi.load_file(str(folder / "scene.xml"), spp=4, envmap="envmap_dim.exr")
+    ratio = np.asarray(mi.render(dim, seed=1)).sum() / sky.sum()
+    assert ratio == pytest.approx(0.5, rel=0.05)  # same light at half the radiance
     m = load_mesh(out / "materials.ply")
     assert m.attrs["base_color"].shape == (gt.V, 3) and m.attrs["roughness"].shape == (gt.V, 1)
     assert np.abs(m.attrs["base_color"] - gt.attrs["base_color"]).mean() < 0.1
     assert sorted(p.name for p in (out / "relit" / "sky").iterdir()) == [
         "view_000.exr", "view_000.png", "view_001.exr", "view_001.png"
     ]  # fmt: skip
-    scene = mi.load_file(str(out / "scene" / "scene.xml"), spp=4)
-    img = np.asarray(mi.render(scene))
-    assert img.shape == (24, 24, 3) and img.mean() > 0.01
-    assert "mitsuba" in capsys.readouterr().out
+    assert sky.shape == (24, 24, 3) and sky.mean() > 0.01
+    assert "render the exported scene with: mitsuba" in printed
+
+
+def test_up_axis_comes_from_the_capture_cameras():
+    from mitremesh.cli.relight import capture_up_axis
+    from mitremesh.errors import InputError
+    from mitremesh.io.camera import orbit_cameras
+    from mitremesh.relight.synthetic import z_up_orbit
+
+    assert capture_up_axis(orbit_cameras(6, 3.0, 16, 16)) == "y"
+    assert capture_up_axis(z_up_orbit(6, 16)) == "z"
+    flipped = [c.with_c2w(c.c2w @ np.diag([-1.0, -1, 1, 1])) for c in orbit_cameras(4, 3.0, 8, 8)]
+    with pytest.raises(InputError, match="upright about -y"):
+        capture_up_axis(flipped)
 
 
 def test_missing_material_source_is_a_one_line_error(inputs, capsys):

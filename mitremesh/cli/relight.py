@@ -59,10 +59,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     view.add_argument("--res", type=int, default=256, help="orbit camera resolution (256)")
     view.add_argument("--rotation", type=float, help="env-map rotation about the up axis, deg")
     view.add_argument(
+        "--up",
+        choices=["auto", "y", "z"],
+        default="auto",
+        help="world up axis of orbit cameras and env maps (auto: from the capture's "
+        "cameras, else y, the axis of the generated scenes)",
+    )
+    view.add_argument(
         "--convention",
         choices=["r3dg", "mitsuba"],
         help="env-map orientation: r3dg (z up, R3DG's lookup) or mitsuba (y up); default: "
-        "the capture's scene.json envmap_to_world, else r3dg",
+        "the capture's scene.json envmap_to_world, else the one of the up axis",
     )
     view.add_argument("--spp", type=int, help="samples per pixel of the relit renders (64)")
     p.add_argument("--config", type=Path, help="TOML file of RelightConfig")
@@ -89,6 +96,33 @@ def _orbit(mesh, count: int, res: int, up: str):
     return cams
 
 
+def capture_up_axis(cameras) -> str:
+    """ "y" or "z": the world axis nearest the cameras' mean image-up direction.
+
+    Raises:
+        InputError: the cameras are held upright about another axis (pass ``--up``).
+    """
+    import numpy as np
+
+    from ..errors import InputError
+
+    up = -np.mean([c.c2w[:3, 1] for c in cameras], axis=0)  # OpenCV: image y points down
+    k = int(np.argmax(np.abs(up)))
+    if up[k] <= 0 or k == 0:
+        axis = ("-" if up[k] < 0 else "+") + "xyz"[k]
+        raise InputError(f"the capture's cameras are upright about {axis}; pass --up y or z")
+    return "xyz"[k]
+
+
+def resolve_up(args, capture) -> tuple[str, str]:
+    """(up axis, where it came from) for ``--up`` (see its help)."""
+    if args.up != "auto":
+        return args.up, "--up"
+    if capture is not None:
+        return capture_up_axis(capture.cameras), "the capture's cameras"
+    return "y", "default without --capture"
+
+
 @dataclass
 class _Job:
     """What ``run`` gathers from the arguments before relighting.
@@ -100,6 +134,8 @@ class _Job:
         capture: the photos, or None.
         meta: the capture's ``scene.json`` (empty when there is none).
         base: (4, 4) env-map ``to_world`` from ``scene.json``, or None (use the convention).
+        up: world up axis of orbit cameras and env maps ("y" or "z"; see ``--up``).
+        up_source: where ``up`` came from (printed).
     """
 
     cfg: object
@@ -108,6 +144,8 @@ class _Job:
     capture: object = None
     meta: dict = field(default_factory=dict)
     base: object = None
+    up: str = "y"
+    up_source: str = ""
 
     def envmap(self, source: str):
         from ..relight import Envmap
@@ -155,8 +193,11 @@ def _load_job(args) -> _Job:
         meta_file = Path(job.capture.root) / "scene.json"
         if meta_file.is_file():
             job.meta = json.loads(meta_file.read_text())
+    job.up, job.up_source = resolve_up(args, job.capture)
     if args.convention is None and "envmap_to_world" in job.meta:
         job.base = np.asarray(job.meta["envmap_to_world"], dtype=np.float64)
+    elif args.convention is None:
+        job.cfg.envmap_convention = "r3dg" if job.up == "z" else "mitsuba"
     if job.cloud is None and job.capture is None:
         raise InputError("give --materials, --gaussians, or --capture to estimate materials")
     return job
@@ -195,8 +236,7 @@ def _cameras(job: _Job, args) -> list:
         raise InputError(
             f"--views must be test, train, auto or a number, got {args.views!r}"
         ) from None
-    up = "z" if (job.base is None and job.cfg.envmap_convention == "r3dg") else "y"
-    return _orbit(job.mesh, count, args.res, up)
+    return _orbit(job.mesh, count, args.res, job.up)
 
 
 def _summary(args, job: _Job, result, envmaps, cameras) -> dict:
@@ -210,6 +250,10 @@ def _summary(args, job: _Job, result, envmaps, cameras) -> dict:
         "fit_iterations": fit.iterations if fit else 0,
         "fit_final_loss": fit.losses[-1] if fit and fit.losses else None,
         "envmaps": [e.name for e in envmaps],
+        "up": job.up,
+        "envmap_orientation": "scene.json envmap_to_world"
+        if job.base is not None
+        else job.cfg.envmap_convention,
         "views": len(cameras),
         "scene_xml": str(result.scene_xml) if result.scene_xml else None,
         "seconds": {k: round(v, 2) for k, v in result.seconds.items()},
@@ -246,6 +290,14 @@ def run(args) -> int:
     summary = _summary(args, job, result, envmaps, cameras)
     write_text_atomic(out / "relight.json", json.dumps(summary, indent=1))
     print(json.dumps(summary, indent=1))
+    print(
+        f"up axis {job.up} ({job.up_source}); env-map orientation {summary['envmap_orientation']}"
+    )
+    if not summary["fit_iterations"]:
+        print(
+            "materials transferred as they are, not fitted (fit_iterations: 0): pass "
+            "--capture DIR (photos + their light) to fine-tune them"
+        )
     print(f"wrote {out}/materials.ply, {len(pngs)} relit images in {out}/relit/")
     if result.scene_xml:
         print(f"render the exported scene with: mitsuba {result.scene_xml}")

@@ -144,7 +144,8 @@ def relight(
             estimation; None = transfer only.
         train_envmap: the light of ``views``.
         cfg: settings.
-        export_dir: when given, a Mitsuba scene with the first env map is written there.
+        export_dir: when given, a Mitsuba scene holding every env map is written there
+            (the first is its default light).
     """
     cfg = cfg or RelightConfig()
     if not envmaps:
@@ -158,7 +159,7 @@ def relight(
     xml = None
     if export_dir is not None:
         t0 = time.perf_counter()
-        xml = export_scene(export_dir, mesh, envmaps[0], cameras, cfg.spp_render, cfg.max_depth)
+        xml = export_scene(export_dir, mesh, envmaps, cameras, cfg.spp_render, cfg.max_depth)
         seconds["export"] = time.perf_counter() - t0
     return RelightResult(mesh, images, transfer, fit, xml, seconds)
 
