@@ -27,7 +27,7 @@ def _fake_stats() -> dict:
     steps = [
         {"step": s, "rgb": 0.2 / s, "geo": 0.01, "total": 0.2 / s + 0.01} for s in range(1, 21)
     ]
-    seconds = {"total": 12.5, "render": 4.0, "segments": [5.0, 7.5]}  # a resumed run
+    seconds = {"total": 12.5, "render": 4.0}
     return {"steps": steps, "vertices": [[0, 1000], [10, 1400], [20, 1500]], "seconds": seconds}
 
 
@@ -73,7 +73,7 @@ def test_evaluate_mesh_ranks_gt_above_initial(scene, tmp_path):
     assert cols == ["view", "psnr initial", "psnr", "ssim", "psnr masked initial", "psnr masked"]
     first = f"{ini['per_view'][0]['psnr_masked']:.4g}"
     assert f"<td>{first}</td>" in page
-    assert "refinement time: 12.5 s (2 segments: 5.0 + 7.5 s)" in page
+    assert "refinement time: 12.5 s" in page
 
 
 def _check_self_contained(page: str, n_views: int, initial: bool, plots: int) -> None:

@@ -212,10 +212,8 @@ def _page(capture, result: dict, renders: dict, stats: dict, cfg: EvalConfig) ->
     meta = {**result["names"], "views": f"{result['views']} ({len(result['test_views'])} held out)"}
     if "refine" in result and "seconds" in result["refine"]:
         sec = result["refine"]["seconds"]
+        # refine sums the segments of a resumed / extended run into its total
         meta["refinement time"] = f"{sec.get('total', float('nan')):.1f} s"
-        if len(sec.get("segments", ())) > 1:  # resumed / extended: the sum of the segments
-            parts = " + ".join(f"{t:.1f}" for t in sec["segments"])
-            meta["refinement time"] += f" ({len(sec['segments'])} segments: {parts} s)"
     cover = result.get("refine", {}).get("coverage")
     if cover:
         meta["initial vertices seen by no training view"] = (

@@ -36,24 +36,6 @@ def render_metrics(renderer: MeshRenderer, capture, mesh: Mesh, view_ids, spp: i
     return out, renders
 
 
-def sum_segments(segments: list[dict[str, float]]) -> dict:
-    """Wall-time split of a run made of several segments (resumed or extended runs).
-
-    Args:
-        segments: per segment, phase -> seconds with ``total`` (an interrupted segment may
-            hold only ``total``: its phase split died with the process).
-
-    Returns:
-        phase -> summed seconds, plus ``segments`` (the per-segment totals, in order).
-    """
-    out: dict = {}
-    for seg in segments:
-        for k, v in seg.items():
-            out[k] = out.get(k, 0.0) + float(v)
-    out["segments"] = [float(seg.get("total", 0.0)) for seg in segments]
-    return out
-
-
 def before_after_png(
     path: str | Path, photos, before, after, labels=("photo", "initial", "refined")
 ):
