@@ -153,3 +153,16 @@ def test_sensor_ids_and_test_view_errors(tmp_path, mi):
     with pytest.raises(InputError, match=r"s\.xml: default 'mitremesh_test_views'.*\[0, 4\)"):
         test_views(tmp_path / "s.xml", 4)
     assert test_views(tmp_path / "s.xml", 10) == [0, 9]
+
+
+def test_cli_errors_are_one_line(scene, tmp_path, capsys):
+    from mitremesh.cli import main
+
+    out, meta = scene
+    base = ["export-scene", "--capture", str(out), "--mesh", str(out / meta["init_mesh"])]
+    assert main(base + ["--out", str(tmp_path / "scene.txt")]) == 2
+    assert "expected a .xml file name" in capsys.readouterr().err
+    assert main(base + ["--out", str(out / meta["init_mesh"] / "s.xml")]) == 2  # under a file
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("mitremesh export-scene: error: --out") and len(err.splitlines()) == 1
+    assert "is a file, not a folder" in err and not (tmp_path / "images").exists()

@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from ..atomic import check_output_path
     from ..errors import InputError
     from ..io.capture import load_capture
     from ..io.meshes import load_mesh
@@ -39,6 +40,7 @@ def run(args) -> int:
 
     if args.out.suffix.lower() != ".xml":
         raise InputError(f"--out {args.out}: expected a .xml file name")
+    check_output_path(args.out, [args.capture, args.mesh], folder=False)
     capture = load_capture(args.capture, downscale=args.downscale)
     mesh = load_mesh(args.mesh)
     xml = export_capture_scene(
