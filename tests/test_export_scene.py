@@ -28,15 +28,17 @@ def _export(scene, folder, *extra):
 
 
 def test_export_then_load_gives_the_capture_back(scene, tmp_path, capsys):
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
-    from mitremesh.render.scene_xml import load_scene
+    from mitremesh.pipeline import load_capture
+    from mitremesh.render.scene_xml import load_scene, test_views
 
     out, meta = scene
     xml = _export(scene, tmp_path / "x")
     assert "mitremesh refine --scene" in capsys.readouterr().out
     a, b = load_capture(out), load_capture(xml)
     assert b.meta["format"] == "mitsuba"
+    assert b.meta["color_space"] == a.meta["color_space"] == "linear"  # as generated scenes
+    assert test_views(xml, len(b.views)) == [0, 8]  # the split is read from the file
     assert (a.train_ids, a.test_ids) == (b.train_ids, b.test_ids) == (a.train_ids, [0, 8])
     for va, vb in zip(a.views, b.views):
         assert vb.name == va.name  # the sensor id, i.e. the image file stem
@@ -54,8 +56,8 @@ def test_export_then_load_gives_the_capture_back(scene, tmp_path, capsys):
 
 
 def _export_raw(scene, xml):
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.scene_xml import export_capture_scene
 
     out, meta = scene

@@ -62,10 +62,10 @@ def test_relight_with_r3dg_cloud(inputs, mi, capsys):
 
 
 def test_up_axis_comes_from_the_capture_cameras():
+    from mitremesh.bench.materials import z_up_orbit
     from mitremesh.cli.relight import capture_up_axis
     from mitremesh.errors import InputError
     from mitremesh.io.camera import orbit_cameras
-    from mitremesh.relight.synthetic import z_up_orbit
 
     assert capture_up_axis(orbit_cameras(6, 3.0, 16, 16)) == "y"
     assert capture_up_axis(z_up_orbit(6, 16)) == "z"

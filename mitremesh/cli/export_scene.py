@@ -34,8 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     from ..atomic import check_output_path
     from ..errors import InputError
-    from ..io.capture import load_capture
     from ..io.meshes import load_mesh
+    from ..pipeline import load_capture
     from ..render.scene_xml import export_capture_scene
 
     if args.out.suffix.lower() != ".xml":

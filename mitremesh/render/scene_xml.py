@@ -24,7 +24,8 @@ the sensor count). Masks likewise from ``<xml folder>/masks/``, else the images'
 This is what :func:`mitremesh.load_capture` uses for a ``.xml`` path (:func:`index_scene`).
 The held-out views are the sensor indices of a top-level ``<default
 name="mitremesh_test_views" value="0,8,16"/>`` (Mitsuba ignores an unused default), else
-every 8th sensor.
+every 8th sensor. ``<default name="mitremesh_color_space" value="linear"/>`` declares what
+the photos hold (``meta["color_space"]``, see :mod:`mitremesh.io.capture`; default srgb).
 
 **Mesh colours.** Mitsuba's PLY loader keeps uchar ``red/green/blue`` as 0..255 values, so
 a ``mesh_attribute`` texture reading them needs ``<float name="scale" value="1/255"/>``
@@ -68,6 +69,7 @@ log = logging.getLogger(__name__)
 
 _MI_TO_CV = np.diag([-1.0, -1.0, 1.0, 1.0])  # its own inverse (see render/sensors.py)
 TEST_VIEWS = "mitremesh_test_views"
+COLOR_SPACE = "mitremesh_color_space"
 UCHAR_SCALE = 1.0 / 255.0
 
 
@@ -224,27 +226,36 @@ def load_scene(path: str | os.PathLike, **params) -> SceneInput:
     return SceneInput(cams, mesh, images, masks, meta)
 
 
+def scene_default(path: Path, name: str) -> str | None:
+    """The ``value`` of the first top-level ``<default name=...>`` of a scene file, or None.
+
+    Comments are dropped before parsing: Mitsuba's parser accepts ``--`` inside them (our
+    own header comments quote command lines), the strict ``ElementTree`` does not.
+    """
+    try:
+        text = re.sub(r"<!--.*?-->", "", Path(path).read_text(), flags=re.S)
+        root = ET.fromstring(text)
+    except (ET.ParseError, OSError, UnicodeDecodeError):
+        return None  # Mitsuba has already accepted the file; includes etc. stay its job
+    el = next((el for el in root.findall("default") if el.get("name") == name), None)
+    return None if el is None else el.get("value") or ""
+
+
 def test_views(path: Path, count: int) -> list[int] | None:
     """The held-out sensor indices of ``<default name="mitremesh_test_views">``, or None."""
+    value = scene_default(path, TEST_VIEWS)
+    if value is None:
+        return None
     try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError):
-        return None  # Mitsuba has already accepted the file; includes etc. stay its job
-    for el in root.findall("default"):
-        if el.get("name") != TEST_VIEWS:
-            continue
-        text = (el.get("value") or "").replace(",", " ").split()
-        try:
-            ids = sorted({int(t) for t in text})
-        except ValueError:
-            ids = [-1]
-        if any(not 0 <= i < count for i in ids):
-            raise InputError(
-                f"{path}: default {TEST_VIEWS!r} must list sensor indices in [0, {count}), "
-                f"got {el.get('value')!r}"
-            )
-        return ids
-    return None
+        ids = sorted({int(t) for t in value.replace(",", " ").split()})
+    except ValueError:
+        ids = [-1]
+    if any(not 0 <= i < count for i in ids):
+        raise InputError(
+            f"{path}: default {TEST_VIEWS!r} must list sensor indices in [0, {count}), "
+            f"got {value!r}"
+        )
+    return ids
 
 
 def index_scene(path: str | os.PathLike, skip_missing: bool = False) -> capmod.CaptureIndex:
@@ -263,6 +274,9 @@ def index_scene(path: str | os.PathLike, skip_missing: bool = False) -> capmod.C
         p if p is not None else folder / f"{c.name}.png" for p, c in zip(sc.image_paths, sc.cameras)
     ]
     meta = {**sc.meta, "scene_mesh": sc.mesh}
+    space = scene_default(path, COLOR_SPACE)
+    if space is not None:
+        meta["color_space"] = space  # checked by io.capture.color_space
     test = test_views(path, len(sc.cameras))
     idx = capmod.CaptureIndex("mitsuba", path.parent, sc.cameras, paths, sc.mask_paths, test, meta)
     return capmod.with_format(capmod.drop_missing(idx, str(path), skip_missing), "mitsuba")
@@ -333,6 +347,7 @@ def vcolor_scene_xml(
     background: Sequence[float] = (0.0, 0.0, 0.0),
     spp: int = 4,
     name: str = "scene.xml",
+    color_space: str = "srgb",
 ) -> str:
     """XML text of a vertex-coloured mesh seen by ``cameras`` (``vcolor_projective``).
 
@@ -344,6 +359,7 @@ def vcolor_scene_xml(
         background: the integrator's background colour.
         spp: default of the ``$spp`` parameter.
         name: the file name quoted in the header comment.
+        color_space: what the photos hold (the ``mitremesh_color_space`` default).
     """
     sensors = "".join(sensor_xml(c, i) for c, i in zip(cameras, ids))
     bg = ", ".join(f"{float(b):.9g}" for b in background)
@@ -357,6 +373,7 @@ def vcolor_scene_xml(
 <scene version="3.0.0">
     <default name="spp" value="{int(spp)}"/>
     <default name="{TEST_VIEWS}" value="{tests}"/>
+    <default name="{COLOR_SPACE}" value="{color_space}"/>
 
     <integrator type="vcolor_projective">
         <rgb name="background" value="{bg}"/>
@@ -410,7 +427,8 @@ def export_capture_scene(
     """Write ``xml_path``, ``<its folder>/images/`` and the mesh PLY for a capture.
 
     Args:
-        capture: the loaded capture (cameras, photos, masks and split are written).
+        capture: the loaded capture (cameras, photos, masks, split and colour space are
+            written).
         mesh: the mesh; ``color`` (V, 3) in [0, 1] becomes ``vertex_color`` (grey if none).
         xml_path: the scene file; the mesh goes next to it as ``<stem>_mesh.ply``.
         float_colors: float colour columns (scale 1) instead of uchar (scale 1/255).
@@ -441,6 +459,7 @@ def export_capture_scene(
         background,
         spp,
         xml_path.name,
+        capture.meta.get("color_space", "srgb"),
     )
     write_text_atomic(xml_path, xml)
     return xml_path
