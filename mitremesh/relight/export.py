@@ -30,7 +30,7 @@ from ..atomic import write_text_atomic
 from ..io.camera import Camera
 from ..io.ply import write_ply
 from ..mesh import Mesh
-from ..render.scene_xml import matrix_text, sensor_xml
+from ..render.scene_xml import matrix_text, ply_shape_xml, sensor_xml
 from .scene import MI_ATTRS, Envmap, material_arrays
 
 MESH_FILE = "mesh.ply"
@@ -133,12 +133,7 @@ def scene_xml(
     </integrator>
 
 {sensors}
-    <shape type="ply" id="object">
-        <string name="filename" value={quoteattr(mesh_file)}/>
-        <bsdf type="principled">
-{textures}        </bsdf>
-    </shape>
-
+{ply_shape_xml(mesh_file, "principled", textures)}
     <emitter type="envmap" id="light">
         <string name="filename" value="$envmap"/>
         <float name="scale" value="$envmap_scale"/>

@@ -324,6 +324,22 @@ def sensor_xml(cam: Camera, ident: str, spp: int | str = "$spp", film_extra: str
 """
 
 
+def ply_shape_xml(mesh_file: str, bsdf: str, body: str) -> str:
+    """The scene's ``ply`` shape element (id ``object``) with a ``bsdf`` of that type.
+
+    Args:
+        mesh_file: PLY path relative to the XML.
+        bsdf: the BSDF plugin name.
+        body: the BSDF's inner lines (indented, each ending in a newline).
+    """
+    return f"""    <shape type="ply" id="object">
+        <string name="filename" value={quoteattr(mesh_file)}/>
+        <bsdf type="{bsdf}">
+{body}        </bsdf>
+    </shape>
+"""
+
+
 def sensor_ids(names: Sequence[str]) -> list[str]:
     """XML-safe, unique sensor ids from view names (the image file stems they match)."""
     ids: list[str] = []
@@ -364,6 +380,13 @@ def vcolor_scene_xml(
     sensors = "".join(sensor_xml(c, i) for c, i in zip(cameras, ids))
     bg = ", ".join(f"{float(b):.9g}" for b in background)
     tests = ",".join(str(int(i)) for i in test_ids)
+    defaults = {"spp": int(spp), TEST_VIEWS: tests, COLOR_SPACE: color_space}
+    head = "".join(f'    <default name="{k}" value="{v}"/>\n' for k, v in defaults.items())
+    texture = f"""            <texture type="mesh_attribute" name="reflectance">
+                <string name="name" value="vertex_color"/>
+                <float name="scale" value="{scale:.17g}"/>
+            </texture>
+"""
     return f"""<?xml version="1.0" encoding="utf-8"?>
 <!-- Written by mitremesh export-scene: a vertex-coloured mesh and its calibrated photos.
      Photos: images/<sensor id>.png (alpha = mask). Refine with:
@@ -371,25 +394,13 @@ def vcolor_scene_xml(
      Render in Python after mitremesh.backend.ensure() (registers vcolor_projective):
          mi.render(mi.load_file("{name}"), sensor=0) -->
 <scene version="3.0.0">
-    <default name="spp" value="{int(spp)}"/>
-    <default name="{TEST_VIEWS}" value="{tests}"/>
-    <default name="{COLOR_SPACE}" value="{color_space}"/>
-
+{head}
     <integrator type="vcolor_projective">
         <rgb name="background" value="{bg}"/>
     </integrator>
 
 {sensors}
-    <shape type="ply" id="object">
-        <string name="filename" value={quoteattr(mesh_file)}/>
-        <bsdf type="diffuse">
-            <texture type="mesh_attribute" name="reflectance">
-                <string name="name" value="vertex_color"/>
-                <float name="scale" value="{scale:.17g}"/>
-            </texture>
-        </bsdf>
-    </shape>
-</scene>
+{ply_shape_xml(mesh_file, "diffuse", texture)}</scene>
 """
 
 
