@@ -268,9 +268,9 @@ def _update_density(run: _Run) -> None:
 def _loop(run: _Run, progress: bool) -> None:
     """Steps from ``run.done`` to ``cfg.iterations``; Ctrl-C leaves an exact checkpoint.
 
-    Each step computes its gradients first (the run state is untouched, so an interrupt
-    there checkpoints the previous step) and then commits them with SIGINT held
-    (:class:`DeferInterrupt`), so the state on disk always belongs to a whole step.
+    SIGINT is held (:class:`DeferInterrupt`): a Ctrl-C while the gradients are computed
+    stops before the commit (the checkpoint holds the previous step), one during the commit
+    stops after it, so the state on disk always belongs to a whole step.
     """
     cfg = run.cfg
     bar = tqdm(
@@ -284,12 +284,14 @@ def _loop(run: _Run, progress: bool) -> None:
     hold = DeferInterrupt()
     try:
         for step in bar:
-            d_pos, d_col, terms = _gradients(run, step)
             with hold:
-                _commit(run, d_pos, d_col, terms)
-                _remesh_phase(run)
-                if cfg.checkpoint_every > 0 and run.done % cfg.checkpoint_every == 0:
-                    _checkpoint(run)
+                d_pos, d_col, terms = _gradients(run, step)
+                hold.check()  # Ctrl-C while rendering: stop before anything changes
+                with hold.critical():
+                    _commit(run, d_pos, d_col, terms)
+                    _remesh_phase(run)
+                    if cfg.checkpoint_every > 0 and run.done % cfg.checkpoint_every == 0:
+                        _checkpoint(run)
             bar.set_postfix(loss=f"{terms['total']:.4f}", V=run.state.V)
     except KeyboardInterrupt:
         if hold.dirty:
