@@ -172,7 +172,7 @@ class RenderConfig:
             least 256 per view); 0 = no visibility gradients, interior terms only.
         background: RGB returned where no surface is hit.
         capacity_growth: vertex/face buffers are padded to the next power of this factor so
-            that size changes do not recompile kernels.
+            that size changes do not recompile kernels; 1.0 disables padding (exact sizes).
         normal_space: "world" or "camera" (OpenCV camera axes) for the rendered normals.
     """
 

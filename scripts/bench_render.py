@@ -9,12 +9,14 @@ update) for 10k / 100k / 500k faces x 256^2 / 512^2 x 1 / 4 spp, and at 100k fac
 - speedup_vs_direct_projective: Mitsuba's ``direct_projective`` (mesh as an area emitter
   whose radiance is the same vertex colours, rgb only, sppc = sppp = spp, sppi = 0)
   forward+backward time / ours, with the agreement of the two gradients;
-- steady_state_compiles: kernels compiled (or loaded from the disk cache, i.e. not found
-  in memory) during 100 iterations with 20 size changes, after a warm-up over the same
-  size range;
-- peak memory (max RSS of the process).
+- steady_state_compiles_unseen_sizes: kernels compiled (or loaded from the disk cache,
+  i.e. not found in memory) during 100 iterations with 20 size changes on mesh sizes the
+  warm-up did not visit but that fall into the capacity buckets it did visit (target 0;
+  ``--capacity-growth 1`` disables padding and makes it nonzero);
+- peak memory per grid point (each point runs in its own process: its max RSS, and that
+  minus the RSS with the backend loaded).
 
-Usage: python scripts/bench_render.py [--quick] [--json PATH]
+Usage: python scripts/bench_render.py [--quick] [--json PATH] [--capacity-growth G]
 (--quick: only the 100k / 256^2 point, steady state at 10k faces; under a minute).
 """
 
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import subprocess
 import sys
 import time
 
@@ -31,13 +34,17 @@ import numpy as np
 from mitremesh.config import RenderConfig
 from mitremesh.io.camera import orbit_cameras
 from mitremesh.render.renderer import MeshRenderer
+from mitremesh.render.scene import bucket_index
 
 N_VIEWS = 4
 
 
-def bumpy_sphere(n_faces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed bumpy UV sphere with about ``n_faces`` faces and a smooth colour field."""
-    n_lat = max(4, int(round(np.sqrt(n_faces / 4.0))))
+def bumpy_sphere(
+    n_faces: int, n_lat: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed bumpy UV sphere with about ``n_faces`` faces (exactly ``4 n_lat (n_lat - 1)``
+    if ``n_lat`` is given) and a smooth colour field."""
+    n_lat = n_lat or max(4, int(round(np.sqrt(n_faces / 4.0))))
     n_lon = 2 * n_lat
     theta = np.pi * np.arange(1, n_lat) / n_lat
     phi = 2 * np.pi * np.arange(n_lon) / n_lon
@@ -73,7 +80,14 @@ def grads_for(res: int, channels=("rgb", "depth", "normal", "alpha")) -> dict[st
 
 
 def peak_rss_mb() -> float:
+    """Maximum resident set size of this process so far (MB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def rss_mb() -> float:
+    """Current resident set size of this process (MB, Linux /proc)."""
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
 
 
 def count_new_kernels(history) -> tuple[int, int]:
@@ -96,6 +110,8 @@ def time_ours(r: MeshRenderer, grads, seed: int) -> float:
 def bench_point(n_faces: int, res: int, spp: int, iters: int) -> dict:
     import drjit as dr
 
+    backend_ensure()
+    rss0 = rss_mb()
     v, f, c = bumpy_sphere(n_faces)
     cams = orbit_cameras(N_VIEWS, 2.2, res, res, fov_deg=35.0)
     r = MeshRenderer(cams, RenderConfig(spp=spp))
@@ -117,8 +133,26 @@ def bench_point(n_faces: int, res: int, spp: int, iters: int) -> dict:
         "per_view_fwd_bwd_s": float(np.median(times)),
         "kernels_per_view": kernels / (iters * N_VIEWS),
         "set_mesh_s": t_set,
+        "rss_before_mb": rss0,
         "peak_rss_mb": peak_rss_mb(),
+        "peak_rss_delta_mb": peak_rss_mb() - rss0,
     }
+
+
+def backend_ensure() -> None:
+    """Load Mitsuba (variant, plugins) so that its memory is not counted to a point."""
+    from mitremesh import backend
+
+    backend.ensure(RenderConfig().variant)
+
+
+def bench_point_subprocess(n_faces: int, res: int, spp: int, iters: int) -> dict:
+    """``bench_point`` in a fresh process, so its peak RSS is this point's alone."""
+    cmd = [sys.executable, __file__, "--point", f"{n_faces},{res},{spp}", "--iters", str(iters)]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"grid point {n_faces},{res},{spp} failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def primal_cast_time(r: MeshRenderer, view: int, spp: int, seed: int) -> float:
@@ -138,7 +172,8 @@ def primal_cast_time(r: MeshRenderer, view: int, spp: int, seed: int) -> float:
     return time.perf_counter() - t0
 
 
-def direct_projective_setup(r: MeshRenderer, v, f, c, spp: int):
+def direct_projective_setup(r: MeshRenderer, v, f, c):
+    """The mesh as an area emitter whose radiance is its vertex colours; (scene, params)."""
     mi = r.mi
     import drjit as dr
 
@@ -154,25 +189,30 @@ def direct_projective_setup(r: MeshRenderer, v, f, c, spp: int):
     p["faces"] = mi.UInt32(f.astype(np.uint32).ravel())
     p.update()
     scene = mi.load_dict({"type": "scene", "mesh": mesh})
-    integ = mi.load_dict(
-        {"type": "direct_projective", "sppc": spp, "sppp": spp, "sppi": 0, "guiding": "none"}
-    )
     params = mi.traverse(scene)
     params.keep(["mesh.vertex_positions", "mesh.vertex_color"])
     dr.enable_grad(params["mesh.vertex_positions"])
     dr.enable_grad(params["mesh.vertex_color"])
     params.update()
-    return scene, integ, params
+    return scene, params
 
 
-def direct_projective_grads(r, dp, view: int, w_rgb: np.ndarray, seed: int, spp: int):
+def direct_projective_integrator(mi, spp: int):
+    """``direct_projective`` with sppc = sppp = ``spp`` and sppi = 0 (render it with
+    ``spp=0``: a nonzero ``mi.render(spp=N)`` would override these counts, DESIGN §4)."""
+    return mi.load_dict(
+        {"type": "direct_projective", "sppc": spp, "sppp": spp, "sppi": 0, "guiding": "none"}
+    )
+
+
+def direct_projective_grads(r, dp, integ, view: int, w_rgb: np.ndarray, seed: int):
     """One forward+backward of direct_projective; returns (seconds, dV, dC)."""
     import drjit as dr
 
     mi = r.mi
-    scene, integ, params = dp
+    scene, params = dp
     t0 = time.perf_counter()
-    img = mi.render(scene, params, sensor=r.sensor(view), integrator=integ, seed=seed, spp=spp)
+    img = mi.render(scene, params, sensor=r.sensor(view), integrator=integ, seed=seed, spp=0)
     dr.backward(dr.sum(img * mi.TensorXf(w_rgb)))
     gv = dr.grad(params["mesh.vertex_positions"]).numpy().reshape(-1, 3).astype(np.float64)
     gc = dr.grad(params["mesh.vertex_color"]).numpy().reshape(-1, 3).astype(np.float64)
@@ -193,11 +233,12 @@ def key_point(quick: bool) -> dict:
     r.set_mesh(v, f, c)
     g = grads_for(res)
     w_rgb = {"rgb": g["rgb"]}
-    dp = direct_projective_setup(r, v, f, c, spp)
+    dp = direct_projective_setup(r, v, f, c)
+    dp_integ = direct_projective_integrator(r.mi, spp)
     # warm-up both
     time_ours(r, g, 0)
     for view in range(N_VIEWS):
-        direct_projective_grads(r, dp, view, g["rgb"], 0, spp)
+        direct_projective_grads(r, dp, dp_integ, view, g["rgb"], 0)
         primal_cast_time(r, view, spp, 0)
     reps = 3 if quick else 6
     ours, cast, dps, ratios, speedups = [], [], [], [], []
@@ -205,7 +246,10 @@ def key_point(quick: bool) -> dict:
         t_cast = np.mean([primal_cast_time(r, vw, spp, 1 + i) for vw in range(N_VIEWS)])
         t_ours = time_ours(r, g, 1 + i)
         t_dp = np.mean(
-            [direct_projective_grads(r, dp, vw, g["rgb"], 1 + i, spp)[0] for vw in range(N_VIEWS)]
+            [
+                direct_projective_grads(r, dp, dp_integ, vw, g["rgb"], 1 + i)[0]
+                for vw in range(N_VIEWS)
+            ]
         )
         t_ours_rgb = time_ours(r, w_rgb, 1 + i)
         cast.append(t_cast)
@@ -246,6 +290,7 @@ def gradient_agreement(r: MeshRenderer, dp, v, w_rgb, seeds: int, spp: int) -> d
     """Mean gradients of sum(w * rgb) (smooth weights) over seeds, ours (spp_silhouette
     16 per pixel of silhouette length) vs direct_projective (sppp = spp per image pixel),
     view 0, both at ``spp`` interior samples."""
+    dp_integ = direct_projective_integrator(r.mi, spp)
     ours_v, ours_c, dp_v, dp_c = 0.0, 0.0, 0.0, 0.0
     dirs = {
         "tx": np.tile([1.0, 0, 0], (len(v), 1)),
@@ -258,7 +303,7 @@ def gradient_agreement(r: MeshRenderer, dp, v, w_rgb, seeds: int, spp: int) -> d
         r.render(0, channels=("rgb",), spp=spp, seed=100 + s)
         r.backward(0, {"rgb": w_rgb}, seed=100 + s)
         gv, gc = r.gradients()
-        _, hv, hc = direct_projective_grads(r, dp, 0, w_rgb, 100 + s, spp)
+        _, hv, hc = direct_projective_grads(r, dp, dp_integ, 0, w_rgb, 100 + s)
         ours_v, ours_c, dp_v, dp_c = ours_v + gv, ours_c + gc, dp_v + hv, dp_c + hc
         for k, d in dirs.items():
             per[k][0].append(float((gv * d).sum()))
@@ -290,15 +335,47 @@ def finite_difference_scale(r: MeshRenderer, v, f, c, w_rgb, h=2e-3, spp=256) ->
     return (vals[0] - vals[1]) / (2 * h)
 
 
-def steady_state(n_faces: int, res: int, iters: int = 100, changes: int = 20) -> dict:
-    """Kernels compiled during ``iters`` iterations with ``changes`` size changes."""
+def size_groups(n_faces: int, growth: float, span: int = 12) -> list[list[int]]:
+    """``bumpy_sphere`` n_lat values near ``n_faces`` grouped by their capacity buckets.
+
+    Members of one group have the same (vertex, face, silhouette edge) bucket indices, so
+    with padding they share every buffer size; only groups of two or more are returned.
+    """
+    n_lat0 = int(round(np.sqrt(n_faces / 4.0)))
+    groups: dict[tuple, list[int]] = {}
+    for n in range(max(4, n_lat0 - span), n_lat0 + span + 1):
+        n_f = 4 * n * (n - 1)
+        n_v = 2 * n * (n - 1) + 2
+        key = (
+            bucket_index(n_v + 1, growth),
+            bucket_index(n_f, growth),
+            bucket_index(n_f * 3 // 2, growth),
+        )
+        groups.setdefault(key, []).append(n)
+    return [g for g in groups.values() if len(g) >= 2]
+
+
+def faces_of(n_lat: int) -> int:
+    return 4 * n_lat * (n_lat - 1)
+
+
+def steady_state(
+    n_faces: int, res: int, growth: float, iters: int = 100, changes: int = 20
+) -> dict:
+    """Kernels compiled on mesh sizes not seen during the warm-up.
+
+    The warm-up and the measurement visit the same sequence of capacity buckets (so the
+    bucket hysteresis gives the same capacities), the warm-up with the first size of each
+    bucket group and the measurement with the other sizes of the same groups. With working
+    padding nothing compiles; with ``growth == 1`` (no padding) every size change does.
+    """
     import drjit as dr
 
     rng = np.random.default_rng(0)
-    n_lat0 = int(round(np.sqrt(n_faces / 4.0)))
-    sizes = [4 * n * (n - 1) for n in range(n_lat0 - 2, n_lat0 + 3)]
+    groups = size_groups(n_faces, RenderConfig().capacity_growth)
+    schedule = [int(i) for i in rng.integers(0, len(groups), changes)]
     cams = orbit_cameras(N_VIEWS, 2.2, res, res, fov_deg=35.0)
-    r = MeshRenderer(cams, RenderConfig(spp=1))
+    r = MeshRenderer(cams, RenderConfig(spp=1, capacity_growth=growth))
     g = grads_for(res)
 
     def iteration(mesh, it):
@@ -309,25 +386,37 @@ def steady_state(n_faces: int, res: int, iters: int = 100, changes: int = 20) ->
         r.backward(view, g, seed=it)
         r.gradients()
 
-    for i, n in enumerate(sizes + sizes[::-1]):  # warm-up over the same sizes
-        iteration(bumpy_sphere(n), i)
+    def run(pick) -> tuple[set[int], set[tuple]]:
+        seen, caps, every = set(), set(), iters // changes
+        for it in range(iters):
+            if it % every == 0:
+                members = groups[schedule[it // every]]
+                n_lat = pick(members)
+                mesh = bumpy_sphere(faces_of(n_lat), n_lat)
+                seen.add(len(mesh[1]))
+            iteration(mesh, it)
+            sc = r.scene
+            caps.add((sc.vertex_capacity, sc.face_capacity, sc.edge_capacity))
+        return seen, caps
+
+    # Two warm-up passes: the second starts from the capacities the first leaves (bucket
+    # hysteresis), which is where the measurement starts too.
+    warm, warm_caps = run(lambda m: m[0])
+    warm2, warm_caps2 = run(lambda m: m[0])
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.kernel_history()
-    mesh, seen = bumpy_sphere(sizes[2]), set()
-    every = iters // changes
-    for it in range(iters):
-        if it % every == 0:
-            mesh = bumpy_sphere(int(rng.choice(sizes)))
-            seen.add(len(mesh[1]))
-        iteration(mesh, it)
+    measured, caps = run(lambda m: int(rng.choice(m[1:])))
     total, new = count_new_kernels(dr.kernel_history())
     dr.set_flag(dr.JitFlag.KernelHistory, False)
     return {
-        "steady_state_compiles": new,
+        "steady_state_compiles_unseen_sizes": new,
         "kernels_launched": total,
         "iterations": iters,
         "size_changes": changes,
-        "face_counts": sorted(seen),
+        "capacity_growth": growth,
+        "warmup_face_counts": sorted(warm),
+        "measured_face_counts": sorted(measured),
+        "capacities_unseen_in_warmup": len(caps - warm_caps - warm_caps2),
         "faces": n_faces,
         "resolution": res,
     }
@@ -338,7 +427,18 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="only the 100k / 256^2 point")
     ap.add_argument("--json", metavar="PATH", help="write the results as JSON")
     ap.add_argument("--iters", type=int, default=3, help="timed iterations per grid point")
+    ap.add_argument(
+        "--capacity-growth",
+        type=float,
+        default=RenderConfig().capacity_growth,
+        help="bucket growth of the steady-state run; 1.0 disables padding (shows the count fail)",
+    )
+    ap.add_argument("--point", metavar="F,RES,SPP", help=argparse.SUPPRESS)  # child process
     args = ap.parse_args(argv)
+    if args.point:
+        nf, rs, sp = (int(x) for x in args.point.split(","))
+        print(json.dumps(bench_point(nf, rs, sp, args.iters)))
+        return 0
 
     import os
 
@@ -352,8 +452,16 @@ def main(argv=None) -> int:
         f"{res['speedup_vs_direct_projective']:.2f}",
         flush=True,
     )
-    res.update(steady_state(10_000 if args.quick else 100_000, 128 if args.quick else 256))
-    print(f"steady-state compiles: {res['steady_state_compiles']}", flush=True)
+    res.update(
+        steady_state(
+            10_000 if args.quick else 100_000, 128 if args.quick else 256, args.capacity_growth
+        )
+    )
+    print(
+        f"steady-state compiles on unseen sizes (capacity growth {args.capacity_growth}): "
+        f"{res['steady_state_compiles_unseen_sizes']}",
+        flush=True,
+    )
     grid = [(100_000, 256, 1)]
     if not args.quick:
         grid = [
@@ -361,16 +469,17 @@ def main(argv=None) -> int:
         ]
     res["grid"] = []
     for nf, rs, sp in grid:
-        pt = bench_point(nf, rs, sp, args.iters)
+        pt = bench_point_subprocess(nf, rs, sp, args.iters)
         res["grid"].append(pt)
         print(
             f"{nf:>7} faces {rs}^2 {sp} spp: {pt['per_view_fwd_bwd_s'] * 1e3:8.1f} ms/view "
-            f"({pt['kernels_per_view']:.0f} kernels/view), set_mesh {pt['set_mesh_s']:.2f} s",
+            f"({pt['kernels_per_view']:.0f} kernels/view), set_mesh {pt['set_mesh_s']:.2f} s, "
+            f"peak RSS {pt['peak_rss_mb']:.0f} MB (+{pt['peak_rss_delta_mb']:.0f} MB over "
+            "the loaded backend)",
             flush=True,
         )
-    res["peak_rss_mb"] = peak_rss_mb()
     res["wall_s"] = time.perf_counter() - t0
-    print(f"peak RSS {res['peak_rss_mb']:.0f} MB, {res['wall_s']:.0f} s")
+    print(f"{res['wall_s']:.0f} s")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)

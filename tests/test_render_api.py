@@ -161,6 +161,7 @@ def test_capacity_buckets():
     assert choose_capacity(4900, k, 1.25) == k  # hysteresis: stays in the bucket
     big = choose_capacity(5000, None, 1.25)
     assert choose_capacity(100, big, 1.25) == bucket_capacity(0, 1.25)
+    assert choose_capacity(4900, k, 1.0) == 4900  # growth 1: no padding
     pos, fac, col = pad_mesh(np.ones((3, 3)), np.array([[0, 1, 2]]), np.ones((3, 3)), 8, 4)
     assert pos.shape == (24,) and fac.reshape(-1, 3)[1:].tolist() == [[7, 7, 7]] * 3
     with pytest.raises(ValueError, match="too small"):

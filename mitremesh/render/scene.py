@@ -45,7 +45,13 @@ def bucket_capacity(k: int, growth: float, minimum: int = MIN_CAPACITY) -> int:
 
 def choose_capacity(n: int, current: int | None, growth: float) -> int:
     """Capacity for ``n`` elements; keeps ``current`` if it fits and is at most one bucket
-    too large (hysteresis: sizes oscillating around a bucket border do not switch)."""
+    too large (hysteresis: sizes oscillating around a bucket border do not switch).
+
+    ``growth == 1`` disables padding: the capacity is ``n`` itself, so every size change
+    compiles new kernels (for benchmarks that show what padding saves).
+    """
+    if growth == 1.0:
+        return int(n)
     k = bucket_index(n, growth)
     if current is not None and current >= n:
         if current <= bucket_capacity(k + 1, growth):
