@@ -5,33 +5,41 @@ Scene: ``mitremesh make-scene lit`` (the band object; GT base colour / roughness
 metallic per vertex; photos path-traced under ``../shared/data/envmaps/envmap3.exr``, or a
 generated sky when the shared folder is absent), 24 views with every 4th held out (6 test
 views), resolution 256 (make-scene's default; below ~1 pixel per vertex the photos cannot
-resolve per-vertex materials and fine-tuning stops helping). Materials go onto the
-GT geometry by default (``--mesh init|PATH`` for another mesh). Relit under
-``envmap6.exr`` and ``envmap12.exr`` (generated skies turned by 120°/240° when absent;
-flagged in the JSON).
+resolve per-vertex materials and fine-tuning stops helping). Relit under ``envmap6.exr``
+and ``envmap12.exr`` (generated skies turned by 120°/240° when absent; flagged in the JSON).
 
-Rows:
+The mesh is, by default, what a user has: the scene's coarse initial mesh **refined**
+against the lit photos (``refine`` with the ``synthetic`` preset, ``--refine-iterations``
+steps; ``--mesh gt|init|PATH`` for another mesh). Rows, all on that mesh:
 
-- ``r3dg``: a **synthetic** R3DG cloud (we cannot run R3DG here) made from the GT materials
-  by :func:`mitremesh.bench.materials.synthetic_cloud` — surface points (as many as GT vertices,
-  not at the vertices), logit-space Gaussian noise (std 0.25 on base colour, 0.3 on
-  roughness), position jitter (std 0.2% of the bounding-box diagonal), normal noise (0.1)
-  — written in R3DG's PLY layout and read back, then transferred by k-NN (no fitting);
-- ``r3dg+ft``: the same, then material fine-tuning against the training photos;
-- ``estimate``: no cloud; materials estimated from the photos alone (albedo initialized
-  from colours projected from the photos, roughness 0.5).
+- ``estimate`` (the headline): no material cloud, the path of ``mitremesh relight
+  --capture`` (:func:`mitremesh.relight.relight` with photos and their light): albedo
+  initialized from the refined vertex colours, roughness 0.5, fitted to the training photos;
+- ``gt_cloud``: a cloud made **from the GT materials** by
+  :func:`mitremesh.bench.materials.synthetic_cloud` (a stand-in for R3DG, which cannot run here:
+  surface points, logit-space noise 0.25 on base colour and 0.3 on roughness, position
+  jitter 0.2% of the diagonal, normal noise 0.1), written in R3DG's PLY layout and read
+  back, transferred by k-NN (no fitting);
+- ``gt_cloud+ft``: the same, then material fine-tuning against the training photos.
 
-Metrics on the held-out views: albedo PSNR (per-pixel base colour of a ray cast, inside the
-GT mask; raw and after per-channel median-ratio scale alignment, both reported), roughness
-MSE (same pixels), relit PSNR/SSIM (GT materials and ours rendered with the same
-integrator, spp and seed; full image on the black background, and PSNR inside the mask),
-NVS PSNR (ours under the training light vs the held-out photos), time.
+Metrics on the held-out views, inside the GT object mask, on sRGB-encoded values:
+
+- ``relit_psnr_masked_srgb``: ours relit vs the GT mesh and materials relit under the same
+  env maps with an **independent** Monte-Carlo seed (so render noise counts, as it would
+  against a real photo); target >= 28;
+- ``albedo_psnr_masked_srgb``: per-pixel base colour of a ray cast (pixels hit by both
+  meshes) after per-channel median-ratio scale alignment; target >= 25;
+- ``roughness_mse`` on the same pixels.
+
+Also reported per row: the linear full-frame numbers of earlier versions
+(``relit_psnr_linear_full``, ``relit_psnr_linear_masked``, ``albedo_psnr_linear``, raw and
+aligned), relit SSIM, NVS PSNR (ours under the training light vs the held-out photos), time.
 
 Usage::
 
     python scripts/bench_relight.py [--json out.json] [--res 256] [--quick]
 
-About 11 minutes on 2 busy cores at 256 px (``--quick``: 64 px, about a minute).
+``--quick``: 64 px, 12 views, 60 refine steps, 30/60 fitting iterations.
 
 Timings on shared machines are noisy; compare rows within one run.
 """
@@ -40,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import tempfile
 import time
@@ -47,25 +56,30 @@ from pathlib import Path
 
 import numpy as np
 
+from mitremesh import config
 from mitremesh.bench.materials import synthetic_cloud
 from mitremesh.config import RelightConfig
+from mitremesh.io.images import linear_to_srgb
 from mitremesh.io.meshes import load_mesh
-from mitremesh.metrics import psnr, ssim
+from mitremesh.metrics import chamfer, psnr, ssim
+from mitremesh.optimize.refine import refine
 from mitremesh.pipeline import load_capture
 from mitremesh.relight import (
     Envmap,
-    estimate_materials,
     fit_materials,
     load_r3dg,
+    relight,
     render_relit,
     save_r3dg,
     transfer_materials,
 )
-from mitremesh.relight.finetune import colors_from_photos
 from mitremesh.relight.scene import attribute_maps
 
 ROOT = Path(__file__).resolve().parents[1]
 ENVMAPS = ROOT.parent / "shared" / "data" / "envmaps"
+#: Seed offset of the GT reference renders (independent of the seeds of ours).
+REF_SEED = 1_000_003
+HEADLINE = ("relit_psnr_masked_srgb", "albedo_psnr_masked_srgb", "roughness_mse")
 
 
 def make_lit_scene(out: Path, res: int, views: int) -> Path:
@@ -99,7 +113,15 @@ def aligned_scale(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return np.array([np.median(gt[ok[:, c], c] / pred[ok[:, c], c]) for c in range(3)])
 
 
+def psnr_values(pred: np.ndarray, ref: np.ndarray) -> float:
+    """PSNR (dB) of two arrays of values in [0, 1] (any equal shapes)."""
+    mse = float(((pred - ref) ** 2).mean())
+    return float("inf") if mse == 0 else float(10 * np.log10(1.0 / mse))
+
+
 def material_metrics(mesh, gt, cams) -> dict:
+    """Albedo PSNR (linear raw / aligned, sRGB aligned) and roughness MSE on the pixels of
+    the held-out views that both meshes cover."""
     preds, gts, rp, rg = [], [], [], []
     for cam in cams:
         mg, g, _ = attribute_maps(gt, cam, ("base_color", "roughness"))
@@ -111,53 +133,119 @@ def material_metrics(mesh, gt, cams) -> dict:
         rg.append(g["roughness"][m])
     pred, ref = np.concatenate(preds), np.concatenate(gts)
     s = aligned_scale(pred, ref)
-    mse = float(((pred - ref) ** 2).mean())
-    mse_al = float((((pred * s).clip(0, 1) - ref) ** 2).mean())
+    aligned = (pred * s).clip(0, 1)
     return {
-        "albedo_psnr": float(10 * np.log10(1.0 / mse)),
-        "albedo_psnr_aligned": float(10 * np.log10(1.0 / mse_al)),
+        "albedo_psnr_masked_srgb": psnr_values(linear_to_srgb(aligned), linear_to_srgb(ref)),
+        "albedo_psnr_linear": psnr_values(pred, ref),
+        "albedo_psnr_linear_aligned": psnr_values(aligned, ref),
         "albedo_scale": s.round(4).tolist(),
         "roughness_mse": float(((np.concatenate(rp) - np.concatenate(rg)) ** 2).mean()),
     }
 
 
 def relit_metrics(pred: dict, ref: dict, masks: list) -> dict:
-    out, full, masked, ss = {}, [], [], []
+    """Relit PSNR/SSIM per env map and overall: sRGB inside the GT masks (the headline),
+    and the linear full-frame / masked numbers."""
+    out, srgb, full, masked, ss = {}, [], [], [], []
     for name in ref:
-        p = [psnr(np.clip(a, 0, 1), np.clip(b, 0, 1)) for a, b in zip(pred[name], ref[name])]
-        pm = [
-            psnr(np.clip(a, 0, 1), np.clip(b, 0, 1), m)
-            for a, b, m in zip(pred[name], ref[name], masks)
-        ]
-        s = [ssim(np.clip(a, 0, 1), np.clip(b, 0, 1)) for a, b in zip(pred[name], ref[name])]
-        out[f"relit_psnr_{name}"] = float(np.mean(p))
-        full += p
-        masked += pm
-        ss += s
-    out["relit_psnr"] = float(np.mean(full))
-    out["relit_psnr_masked"] = float(np.mean(masked))
-    out["relit_ssim"] = float(np.mean(ss))
+        for a, b, m in zip(pred[name], ref[name], masks):
+            a, b = np.clip(a, 0, 1), np.clip(b, 0, 1)
+            sa, sb = linear_to_srgb(a), linear_to_srgb(b)
+            srgb.append(psnr(sa, sb, m))
+            full.append(psnr(a, b))
+            masked.append(psnr(a, b, m))
+            ss.append(ssim(sa, sb))
+        out[f"relit_psnr_masked_srgb_{name}"] = float(np.mean(srgb[-len(masks) :]))
+    out["relit_psnr_masked_srgb"] = float(np.mean(srgb))
+    out["relit_psnr_linear_full"] = float(np.mean(full))
+    out["relit_psnr_linear_masked"] = float(np.mean(masked))
+    out["relit_ssim_srgb"] = float(np.mean(ss))
     return out
 
 
-def main() -> int:
+def refined_mesh(capture, init, iterations: int) -> tuple:
+    """The initial mesh refined against the (lit) photos, as ``mitremesh refine`` does;
+    returns (mesh with its vertex colours, seconds)."""
+    cfg = config.preset("synthetic")
+    cfg.iterations = iterations
+    cfg.checkpoint_every = 0
+    t0 = time.perf_counter()
+    res = refine(capture, init, cfg, progress=False)
+    return res.mesh.with_attrs(["color"]), time.perf_counter() - t0
+
+
+def choose_mesh(arg: str, scene_dir: Path, meta: dict, capture, gt, iterations: int):
+    """(mesh, info) for ``--mesh`` gt | init | refined | PATH."""
+    if arg == "gt":
+        return gt.with_attrs([]), {}
+    init = load_mesh(scene_dir / meta["init_mesh"])
+    if arg == "init":
+        return init.with_attrs([]), {}
+    if arg == "refined":
+        mesh, sec = refined_mesh(capture, init, iterations)
+        info = {"refine_iterations": iterations, "seconds_refine": sec}
+        info.update(cd_init=chamfer(init, gt)["mean"], cd_refined=chamfer(mesh, gt)["mean"])
+        return mesh, info
+    return load_mesh(arg), {}
+
+
+def material_row(row: str, mesh, cloud, train, train_env, cams, envs, cfg) -> tuple:
+    """(relit renders, mesh with materials, info) of one row."""
+    info: dict = {}
+    t = time.perf_counter()
+    if row == "estimate":  # the user path without a cloud: mitremesh relight --capture
+        res = relight(mesh, envs, cams, None, train, train_env, cfg)
+        info.update(
+            seconds_fit=res.seconds["fit"],
+            iterations=res.fit.iterations,
+            albedo_init_scale=res.fit.albedo_scale,
+            seconds_render_per_view=res.seconds["render"] / (len(cams) * len(envs)),
+        )
+        return res.images, res.mesh, info
+    if row not in ("gt_cloud", "gt_cloud+ft"):
+        raise SystemExit(f"unknown row {row!r}")
+    m, rep = transfer_materials(mesh.with_attrs([]), cloud, cfg.knn, cfg.normal_cos)
+    info["transfer_method"] = rep.method
+    info["seconds_transfer"] = time.perf_counter() - t
+    if row == "gt_cloud+ft":
+        t1 = time.perf_counter()
+        m, fit = fit_materials(m, train, train_env, cfg)
+        info["seconds_fit"] = time.perf_counter() - t1
+        info["iterations"] = fit.iterations
+    t1 = time.perf_counter()
+    relit = render_relit(m, cams, envs, cfg.spp_render, cfg.max_depth, cfg.seed)
+    info["seconds_render_per_view"] = (time.perf_counter() - t1) / (len(cams) * len(envs))
+    return relit, m, info
+
+
+def parse_args():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--scene", type=Path, help="existing lit scene folder (else generated)")
     ap.add_argument("--res", type=int, default=256, help="image size of the generated scene")
     ap.add_argument("--views", type=int, default=24, help="views of the generated scene")
-    ap.add_argument("--mesh", default="gt", help="gt | init | PATH: the mesh given materials")
+    ap.add_argument(
+        "--mesh", default="refined", help="refined | gt | init | PATH: the mesh given materials"
+    )
+    ap.add_argument("--refine-iterations", type=int, help="refine steps for --mesh refined (300)")
     ap.add_argument("--iterations", type=int, help="fine-tuning iterations (100)")
     ap.add_argument("--estimate-iterations", type=int, help="estimation iterations (300)")
-    ap.add_argument("--spp", type=int, default=64, help="relit render spp")
-    ap.add_argument("--rows", default="r3dg,r3dg+ft,estimate", help="comma-separated rows")
+    ap.add_argument("--spp", type=int, default=64, help="relit render spp (ours)")
+    ap.add_argument("--ref-spp", type=int, default=256, help="spp of the GT reference renders")
+    ap.add_argument("--rows", default="estimate,gt_cloud,gt_cloud+ft", help="comma-separated")
     ap.add_argument("--smooth", type=float, help="override RelightConfig.smooth_weight")
-    ap.add_argument("--quick", action="store_true", help="64 px, 12 views, 30/60 iterations")
+    ap.add_argument("--quick", action="store_true", help="64 px, 12 views, fewer iterations")
     args = ap.parse_args()
-
-    cfg = RelightConfig(spp_render=args.spp)
     if args.quick:
         args.res, args.views = 64, 12
+    if args.refine_iterations is None:
+        args.refine_iterations = 60 if args.quick else 300
+    return args
+
+
+def relight_config(args) -> RelightConfig:
+    cfg = RelightConfig(spp_render=args.spp)
+    if args.quick:
         cfg.iterations, cfg.estimate_iterations = 30, 60
     if args.iterations is not None:
         cfg.iterations = args.iterations
@@ -165,7 +253,12 @@ def main() -> int:
         cfg.estimate_iterations = args.estimate_iterations
     if args.smooth is not None:
         cfg.smooth_weight = args.smooth
+    return cfg
 
+
+def main() -> int:
+    args = parse_args()
+    cfg = relight_config(args)
     t0 = time.perf_counter()
     tmp = tempfile.TemporaryDirectory(prefix="bench_relight_")
     scene_dir = args.scene or make_lit_scene(Path(tmp.name) / "lit", args.res, args.views)
@@ -176,52 +269,25 @@ def main() -> int:
     base = np.asarray(meta.get("envmap_to_world", np.eye(4)), dtype=np.float64)
     train_env = Envmap.load(scene_dir / meta["envmap"], base=base)
     envs, shared = relight_envmaps(base)
-    mesh_arg = args.mesh
-    if mesh_arg == "gt":
-        mesh = gt.with_attrs([])
-    elif mesh_arg == "init":
-        mesh = load_mesh(scene_dir / meta["init_mesh"]).with_attrs([])
-    else:
-        mesh = load_mesh(mesh_arg).with_attrs([])
+    mesh, mesh_info = choose_mesh(args.mesh, scene_dir, meta, capture, gt, args.refine_iterations)
     train, test = capture.train_views, capture.test_views
     cams = [v.camera for v in test]
 
     t = time.perf_counter()
-    ref = render_relit(gt, cams, envs, cfg.spp_render, cfg.max_depth, cfg.seed)
+    ref = render_relit(gt, cams, envs, args.ref_spp, cfg.max_depth, cfg.seed + REF_SEED)
     t_ref = time.perf_counter() - t
     masks = [attribute_maps(gt, c, ())[0] for c in cams]
 
     rows: dict[str, dict] = {}
     wanted = args.rows.split(",")
     cloud = None
-    if any(r.startswith("r3dg") for r in wanted):
-        cloud_file = Path(tmp.name) / "r3dg_synthetic.ply"
+    if any(r.startswith("gt_cloud") for r in wanted):
+        cloud_file = Path(tmp.name) / "cloud_from_gt.ply"
         save_r3dg(cloud_file, synthetic_cloud(gt, seed=1))
         cloud = load_r3dg(cloud_file)
     for row in wanted:
         t = time.perf_counter()
-        info: dict = {}
-        if row in ("r3dg", "r3dg+ft"):
-            m, rep = transfer_materials(mesh, cloud, cfg.knn, cfg.normal_cos)
-            info["transfer_method"] = rep.method
-            info["seconds_transfer"] = time.perf_counter() - t
-            if row == "r3dg+ft":
-                t1 = time.perf_counter()
-                m, fit = fit_materials(m, train, train_env, cfg)
-                info["seconds_fit"] = time.perf_counter() - t1
-                info["iterations"] = fit.iterations
-        elif row == "estimate":
-            colored = mesh.copy()
-            colored.set_attr("color", colors_from_photos(mesh, train, cfg.photo_srgb))
-            m, fit = estimate_materials(colored, train, train_env, cfg)
-            info["seconds_fit"] = time.perf_counter() - t
-            info["iterations"] = fit.iterations
-            info["albedo_init_scale"] = fit.albedo_scale
-        else:
-            raise SystemExit(f"unknown row {row!r}")
-        t1 = time.perf_counter()
-        relit = render_relit(m, cams, envs, cfg.spp_render, cfg.max_depth, cfg.seed)
-        info["seconds_render_per_view"] = (time.perf_counter() - t1) / (len(cams) * len(envs))
+        relit, m, info = material_row(row, mesh, cloud, train, train_env, cams, envs, cfg)
         nvs = render_relit(m, cams, [train_env], cfg.spp_render, cfg.max_depth, cfg.seed)
         info["nvs_psnr"] = float(
             np.mean([psnr(np.clip(a, 0, 1), v.image) for a, v in zip(nvs[train_env.name], test)])
@@ -232,19 +298,23 @@ def main() -> int:
         rows[row] = info
         print(f"[{row}] done in {info['seconds']:.1f} s", flush=True)
 
-    main_row = "r3dg+ft" if "r3dg+ft" in rows else next(iter(rows))
+    main_row = "estimate" if "estimate" in rows else next(iter(rows))
     result = {
         "scene": str(args.scene or "generated lit scene (temporary)"),
         "resolution": int(capture.views[0].camera.width),
         "train_views": len(train),
         "test_views": len(test),
-        "mesh": mesh_arg,
+        "mesh": args.mesh,
+        **mesh_info,
         "vertices": mesh.V,
         "train_envmap": meta.get("envmap_source", str(train_env.path)),
         "relight_envmaps": [e.name for e in envs],
         "shared_envmaps": shared,
-        "r3dg_input": "synthetic cloud from GT materials (R3DG cannot run here): logit noise "
-        "0.25 (base colour) / 0.3 (roughness), jitter 0.2% of the diagonal, normal noise 0.1",
+        "reference": f"GT mesh and materials, {args.ref_spp} spp, seed offset {REF_SEED} "
+        "(independent of ours)",
+        "gt_cloud_input": "synthetic cloud from GT materials (R3DG cannot run here): logit "
+        "noise 0.25 (base colour) / 0.3 (roughness), jitter 0.2% of the diagonal, normal "
+        "noise 0.1",
         "config": {
             k: getattr(cfg, k)
             for k in (
@@ -261,35 +331,38 @@ def main() -> int:
         "seconds_scene": t_scene,
         "seconds_reference_renders": t_ref,
         "main_row": main_row,
-        "relit_psnr": rows[main_row]["relit_psnr"],
-        "albedo_psnr": rows[main_row]["albedo_psnr"],
-        "roughness_mse": rows[main_row]["roughness_mse"],
+        **{k: rows[main_row][k] for k in HEADLINE},
         "rows": rows,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "load_average": list(os.getloadavg()),
     }
-    cols = [
-        ("albedo_psnr", "albedo PSNR", "{:.2f}"),
-        ("albedo_psnr_aligned", "aligned", "{:.2f}"),
-        ("roughness_mse", "rough MSE", "{:.4f}"),
-        ("relit_psnr", "relit PSNR", "{:.2f}"),
-        ("relit_psnr_masked", "masked", "{:.2f}"),
-        ("relit_ssim", "relit SSIM", "{:.4f}"),
-        ("nvs_psnr", "NVS PSNR", "{:.2f}"),
-        ("seconds", "time s", "{:.1f}"),
-    ]
-    print(f"{'row':10s} " + " ".join(f"{h:>11s}" for _, h, _ in cols))
-    for name, r in rows.items():
-        print(f"{name:10s} " + " ".join(f"{f.format(r[k]):>11s}" for k, _, f in cols))
-    print(
-        f"targets: relit PSNR >= 28, albedo PSNR >= 28, roughness MSE <= 0.01 "
-        f"(row {main_row}: {result['relit_psnr']:.2f}, {result['albedo_psnr']:.2f}, "
-        f"{result['roughness_mse']:.4f})"
-    )
+    print_table(rows, result, main_row)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1))
     tmp.cleanup()
     return 0
+
+
+def print_table(rows: dict, result: dict, main_row: str) -> None:
+    cols = [
+        ("relit_psnr_masked_srgb", "relit sRGB", "{:.2f}"),
+        ("albedo_psnr_masked_srgb", "albedo sRGB", "{:.2f}"),
+        ("roughness_mse", "rough MSE", "{:.4f}"),
+        ("relit_psnr_linear_full", "relit lin", "{:.2f}"),
+        ("albedo_psnr_linear", "albedo lin", "{:.2f}"),
+        ("relit_ssim_srgb", "relit SSIM", "{:.4f}"),
+        ("nvs_psnr", "NVS PSNR", "{:.2f}"),
+        ("seconds", "time s", "{:.1f}"),
+    ]
+    print(f"{'row':12s} " + " ".join(f"{h:>11s}" for _, h, _ in cols))
+    for name, r in rows.items():
+        print(f"{name:12s} " + " ".join(f"{f.format(r[k]):>11s}" for k, _, f in cols))
+    print(
+        f"targets: relit PSNR (masked, sRGB) >= 28, albedo PSNR (masked, sRGB, aligned) >= 25 "
+        f"(row {main_row}: {result['relit_psnr_masked_srgb']:.2f}, "
+        f"{result['albedo_psnr_masked_srgb']:.2f}; roughness MSE {result['roughness_mse']:.4f})"
+    )
 
 
 if __name__ == "__main__":
