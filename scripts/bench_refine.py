@@ -13,9 +13,12 @@ Sections (each optional):
   colours from the photos; then the default refine. Chamfer, F-score (1 % of the diagonal)
   and masked held-out PSNR before and after; ``good_init_worst_cd_change`` (max over scenes
   of refined / initial − 1) and ``good_init_worst_psnr_gain_db`` (min over scenes).
-- ``speed``: N iterations on a ~100k-face initial mesh, 24 views at 256², time split; then
-  Mitsuba's own recipe (direct_projective + LargeSteps) for the same wall time on the same
-  scene: Chamfer and PSNR of both.
+- ``speed``: N iterations on a ~100k-face initial mesh, 24 views at 256², time split and
+  ``step_over_primal_casts`` = mean step time / (views per step x the time of a primal
+  ``scene.ray_intersect`` of one view's interior rays, mean of the initial and refined
+  mesh, measured in the same run); the same at 800x600 (``--real-iterations`` steps on
+  photos rendered from the GT mesh); then Mitsuba's own recipe (direct_projective +
+  LargeSteps) for the same wall time on the same scene: Chamfer and PSNR of both.
 
 Usage::
 
@@ -302,33 +305,127 @@ def section_good_init(args, root) -> tuple[dict, str]:
     return res, table(rows, cols, title)
 
 
-def section_speed(args, root) -> tuple[dict, str]:
+def subdivided(init: Mesh, faces: int) -> Mesh:
+    """``init`` subdivided to at least 0.8 x ``faces`` faces (colours by nearest vertex)."""
     import trimesh
+    from scipy.spatial import cKDTree
 
+    v, f = init.positions, init.faces
+    while len(f) < 0.8 * faces:
+        v, f = trimesh.remesh.subdivide(v, f)
+    _, nn = cKDTree(init.positions).query(v)
+    return Mesh(np.asarray(v), np.asarray(f), {"color": init.attrs["color"][nn]})
+
+
+def primal_casts(cap, meshes: list[Mesh], cfg, reps: int = 3) -> list[float]:
+    """Median seconds of a primal ``scene.ray_intersect`` of one training view's interior
+    rays (``cfg.render.spp`` per pixel, t and primitive id evaluated) for each mesh."""
+    from bench_render import primal_cast_time
+
+    renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
+    out = []
+    for m in meshes:
+        renderer.set_mesh(m.positions, m.faces, m.attrs.get("color"), requires_grad=False)
+        views = list(cap.train_ids)[:4]
+        for v in views:  # warm-up: compiles per camera
+            primal_cast_time(renderer, v, cfg.render.spp, 0)
+        t = [
+            primal_cast_time(renderer, v, cfg.render.spp, 1 + i) for i in range(reps) for v in views
+        ]
+        out.append(float(np.median(t)))
+    return out
+
+
+def step_cost(cap, initial: Mesh, refined: Mesh, row: dict, cfg) -> dict:
+    """``step_over_primal_casts``: mean refine step time / (views per step x the primal cast
+    time of one view), the cast time being the mean over the initial and refined meshes."""
+    split = row["seconds_split"]
+    step_s = sum(v for k, v in split.items() if k not in ("setup", "total")) / cfg.iterations
+    casts = primal_casts(cap, [initial, refined], cfg)
+    cast = float(np.mean(casts))
+    cam = cap.views[0].camera
+    return {
+        "step_s": step_s,
+        "primal_cast_s": cast,
+        "primal_cast_s_initial": casts[0],
+        "primal_cast_s_refined": casts[1],
+        "views_per_step": cfg.views_per_step,
+        "cast_spp": cfg.render.spp,
+        "resolution": f"{cam.width}x{cam.height}",
+        "step_over_primal_casts": step_s / (cfg.views_per_step * cast),
+    }
+
+
+def real_resolution_capture(cap, gt: Mesh, width: int = 800, height: int = 600, spp: int = 4):
+    """The capture's cameras widened to ``width`` x ``height`` (same focal length per
+    pixel of the square original, centred crop) and photos/masks rendered from ``gt``."""
+    from dataclasses import replace
+
+    from mitremesh.config import RenderConfig
+    from mitremesh.io.capture import Capture, View
+
+    cams = []
+    for v in cap.views:
+        c = v.camera.scaled(width / v.camera.width)
+        cams.append(replace(c, cy=c.cy - (c.height - height) / 2.0, height=height))
+    r = MeshRenderer(cams, RenderConfig(spp=spp))
+    r.set_mesh(gt.positions, gt.faces, gt.attrs["color"], requires_grad=False)
+    views = []
+    for i, c in enumerate(cams):
+        out = r.render(i, channels=("rgb", "alpha"), seed=i)
+        views.append(View(cap.views[i].name, c, out["rgb"].astype(np.float32), out["alpha"] > 0.5))
+    return Capture(views, list(cap.train_ids), list(cap.test_ids), cap.root, dict(cap.meta))
+
+
+def speed_row(cap, mesh: Mesh, gt: Mesh, iterations: int, label: str) -> dict:
+    """One refine of ``mesh`` (``iterations`` steps) with its step cost."""
+    cfg = config.preset("synthetic")
+    cfg.iterations = iterations
+    cfg.checkpoint_every = 0
+    renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
+    t0 = time.perf_counter()
+    res = refine(cap, mesh, cfg, progress=False, renderer=renderer)
+    seconds = time.perf_counter() - t0
+    refined = res.mesh.with_attrs(["color"])
+    row = {
+        "seconds": seconds,
+        "seconds_split": {k: round(v, 2) for k, v in res.stats["seconds"].items()},
+        "faces_init": mesh.F,
+        "faces": refined.F,
+        "iterations": iterations,
+    }
+    row.update(step_cost(cap, res.initial, refined, row, cfg))
+    print(
+        f"[speed] {label}: {iterations} it, {mesh.F} -> {refined.F} faces, "
+        f"{row['resolution']}: step {row['step_s'] * 1e3:.0f} ms, primal cast "
+        f"{row['primal_cast_s'] * 1e3:.1f} ms -> step_over_primal_casts "
+        f"{row['step_over_primal_casts']:.1f}; split {row['seconds_split']}",
+        flush=True,
+    )
+    return row
+
+
+def section_speed(args, root) -> tuple[dict, str]:
     from mitremesh.optimize.baseline import LargeStepsConfig, run_largesteps
 
     cap, init, gt = scene("band", root, 24, 256)
-    # subdivide the coarse mesh to about 100k faces (colours follow by averaging)
-    v, f = init.positions, init.faces
-    while len(f) < 0.8 * args.speed_faces:
-        v, f = trimesh.remesh.subdivide(v, f)
-    tm = trimesh.Trimesh(v, f, process=False)
-    col = init.attrs["color"]
-    from scipy.spatial import cKDTree
-
-    _, nn = cKDTree(init.positions).query(tm.vertices)
-    big = Mesh(np.asarray(tm.vertices), np.asarray(tm.faces), {"color": col[nn]})
+    big = subdivided(init, args.speed_faces)
     cfg = config.preset("synthetic")
     cfg.iterations = args.speed_iterations
     renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
     ours = run_one(cap, big, gt, cfg, renderer)
     ours.pop("_renders")
+    ours.update(step_cost(cap, big, ours["_refined"], ours, cfg))
     budget = ours["seconds"]
     print(
         f"[speed] ours: {args.speed_iterations} it on {big.F} faces in {budget:.0f} s; "
+        f"step_over_primal_casts {ours['step_over_primal_casts']:.1f}; "
         f"split {ours['seconds_split']}",
         flush=True,
     )
+    real = None
+    if args.real_iterations > 0:
+        real = speed_row(real_resolution_capture(cap, gt), big, gt, args.real_iterations, "800x600")
     t0 = time.perf_counter()
     base_mesh, base_stats = run_largesteps(cap, big, LargeStepsConfig(seconds=budget))
     base = evaluate(renderer, cap, big, base_mesh, gt)
@@ -350,9 +447,13 @@ def section_speed(args, root) -> tuple[dict, str]:
         "psnr_refined",
         "seconds",
     ]
-    return {"ours": ours, "largesteps": base}, table(
-        rows, cols, "Speed and fixed-topology baseline"
-    )
+    out = {
+        "ours": ours,
+        "largesteps": base,
+        "step_over_primal_casts": ours["step_over_primal_casts"],
+        "real_resolution": real,
+    }
+    return out, table(rows, cols, "Speed and fixed-topology baseline")
 
 
 def main(argv=None) -> int:
@@ -369,13 +470,16 @@ def main(argv=None) -> int:
     p.add_argument("--iterations", type=int, default=300)
     p.add_argument("--speed-iterations", type=int, default=1000)
     p.add_argument("--speed-faces", type=int, default=100_000)
+    p.add_argument(
+        "--real-iterations", type=int, default=50, help="steps of the 800x600 row (0: skip)"
+    )
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
     p.add_argument("--quick", action="store_true", help="small settings (< 5 minutes)")
     args = p.parse_args(argv)
     if args.quick:
         args.views, args.res, args.iterations, args.scenes = 24, 64, 80, ["band"]
-        args.speed_iterations, args.speed_faces = 30, 20_000
+        args.speed_iterations, args.speed_faces, args.real_iterations = 30, 20_000, 5
     results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
     text = ""
     for sec in args.sections:
