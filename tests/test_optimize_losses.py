@@ -141,3 +141,42 @@ def test_clip_does_not_freeze_components_without_history():
     opt.advance()
     opt.step_positions(mesh, g2, lap)
     assert np.all(np.abs(mesh.positions[:, 1] - before[:, 1]) > 0)
+
+
+def _ssim_full_frame(x, y, mask):
+    """The obvious full-frame SSIM loss and gradient (reference for the cropped one)."""
+    from mitremesh.metrics import filter2d, gaussian_kernel1d
+
+    k = gaussian_kernel1d()
+    c1, c2 = 0.01**2, 0.03**2
+    mx, my = filter2d(x, k), filter2d(y, k)
+    sxx = filter2d(x * x, k) - mx * mx
+    syy = filter2d(y * y, k) - my * my
+    sxy = filter2d(x * y, k) - mx * my
+    a1, a2, b1, b2 = 2 * mx * my + c1, 2 * sxy + c2, mx * mx + my * my + c1, sxx + syy + c2
+    s = a1 * a2 / (b1 * b2)
+    m = mask[..., None].astype(np.float64)
+    n = m.sum() * x.shape[2]
+    w = -m / n
+    d_sxx, d_sxy = -s / b2, 2 * s / a2
+    d_mx = s * (2 * my / a1 - 2 * mx / b1) - 2 * mx * d_sxx - my * d_sxy
+    grad = filter2d(w * d_mx, k) + 2 * x * filter2d(w * d_sxx, k) + y * filter2d(w * d_sxy, k)
+    return 1.0 - (s * m).sum() / n, grad
+
+
+def test_masked_losses_on_the_mask_box_equal_the_full_frame():
+    """The crop to the mask's bounding box changes neither the values nor the gradients."""
+    rng = np.random.default_rng(4)
+    x = rng.random((40, 52, 3)).astype(np.float32)
+    y = rng.random((40, 52, 3)).astype(np.float32)
+    mask = np.zeros((40, 52), bool)
+    mask[14:25, 20:31] = rng.random((11, 11)) > 0.2
+    v, g = ssim_loss(x, y, mask)
+    v_ref, g_ref = _ssim_full_frame(x.astype(np.float64), y.astype(np.float64), mask)
+    assert abs(v - v_ref) < 1e-5
+    np.testing.assert_allclose(g, g_ref, atol=1e-6 * np.abs(g_ref).max() * 10)
+    assert np.abs(g[:8]).max() == 0 and np.abs(g_ref[:8]).max() == 0  # zero far away
+    v1, g1 = l1_loss(x, y, mask)
+    d = x.astype(np.float64) - y
+    assert abs(v1 - np.abs(d)[mask].mean()) < 1e-6
+    np.testing.assert_allclose(g1, np.sign(d) * mask[..., None] / (3 * mask.sum()), atol=1e-9)
