@@ -120,7 +120,8 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """(E,) lengths of ``edges`` (E, 2)."""
-    return np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1)
+    d = positions[edges[:, 0]] - positions[edges[:, 1]]
+    return np.sqrt(np.einsum("ij,ij->i", d, d))
 
 
 def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:
@@ -128,18 +129,25 @@ def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:
     return float(edge_lengths(positions, edges).mean())
 
 
-def adjacency(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
-    """(V, V) symmetric 0/1 vertex adjacency matrix."""
-    edges, _ = unique_edges(faces)
+def adjacency(
+    num_vertices: int, faces: np.ndarray, edges: np.ndarray | None = None
+) -> sp.csr_matrix:
+    """(V, V) symmetric 0/1 vertex adjacency matrix (``edges``: ``unique_edges(faces)[0]``
+    when the caller has it already)."""
+    if edges is None:
+        edges, _ = unique_edges(faces)
     i = np.concatenate([edges[:, 0], edges[:, 1]])
     j = np.concatenate([edges[:, 1], edges[:, 0]])
     a = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(num_vertices, num_vertices))
     return a.tocsr()
 
 
-def uniform_laplacian(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
-    """(V, V) uniform Laplacian L = I - D^-1 A, so (L @ x)_i = x_i - mean of 1-ring."""
-    a = adjacency(num_vertices, faces)
+def uniform_laplacian(
+    num_vertices: int, faces: np.ndarray, edges: np.ndarray | None = None
+) -> sp.csr_matrix:
+    """(V, V) uniform Laplacian L = I - D^-1 A, so (L @ x)_i = x_i - mean of 1-ring
+    (``edges``: ``unique_edges(faces)[0]`` when the caller has it already)."""
+    a = adjacency(num_vertices, faces, edges)
     deg = np.asarray(a.sum(axis=1)).ravel()
     inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
     eye = sp.diags((deg > 0).astype(np.float64))

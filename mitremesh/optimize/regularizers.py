@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry import scatter_add, uniform_laplacian, unique_edges
+from ..geometry import edge_lengths, scatter_add, uniform_laplacian, unique_edges
 
 
 def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0):
@@ -22,9 +22,12 @@ def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0
     return value, grad
 
 
-def face_adjacency_mean(faces: np.ndarray) -> sp.csr_matrix:
-    """(F, F) row-normalized face adjacency over shared edges (rows of isolated faces = 0)."""
-    _, fe = unique_edges(faces)
+def face_adjacency_mean(faces: np.ndarray, face_edges: np.ndarray | None = None) -> sp.csr_matrix:
+    """(F, F) row-normalized face adjacency over shared edges (rows of isolated faces = 0).
+
+    ``face_edges``: ``unique_edges(faces)[1]`` when the caller has it already.
+    """
+    fe = unique_edges(faces)[1] if face_edges is None else face_edges
     e = fe.ravel()  # (3F,) edge id of each face side
     order = np.argsort(e, kind="stable")
     es, fs = e[order], order // 3
@@ -37,24 +40,32 @@ def face_adjacency_mean(faces: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((w, (i, j)), shape=(nf, nf))
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (faster than np.cross for this shape)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
 def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: sp.csr_matrix):
     """mean_f ‖N_f − N̄_f‖² (N̄_f: mean unit normal of the edge-adjacent faces), gradient (V, 3)."""
-    v0, v1, v2 = (positions[faces[:, i]] for i in range(3))
-    e1, e2 = v1 - v0, v2 - v0
-    c = np.cross(e1, e2)
-    norm = np.linalg.norm(c, axis=1, keepdims=True)
+    v0 = positions[faces[:, 0]]
+    e1, e2 = positions[faces[:, 1]] - v0, positions[faces[:, 2]] - v0
+    c = _cross(e1, e2)
+    norm = np.sqrt(np.einsum("ij,ij->i", c, c))[:, None]
     # zero-area faces have no normal: they take no part (no 1/0 gradient through them)
-    live = norm > 1e-12 * max(float((e1 * e1).sum(axis=1).mean()), 1e-300)
+    live = norm > 1e-12 * max(float(np.einsum("ij,ij->", e1, e1) / max(len(e1), 1)), 1e-300)
     norm = np.where(live, norm, 1.0)
     n = np.where(live, c / norm, 0.0)
-    m = sp.identity(len(faces), format="csr") - adj_mean
-    r = m @ n  # (F, 3) residual N_f - mean of neighbours
+    r = n - adj_mean @ n  # (F, 3) residual N_f - mean of neighbours
     nf = max(len(faces), 1)
-    value = float((r * r).sum() / nf)
-    gn = (2.0 / nf) * (m.T @ r)
-    gc = np.where(live, (gn - n * (gn * n).sum(axis=1, keepdims=True)) / norm, 0.0)
-    g1 = np.cross(e2, gc)
-    g2 = np.cross(gc, e1)
+    value = float(np.einsum("ij,ij->", r, r) / nf)
+    gn = (2.0 / nf) * (r - adj_mean.T @ r)
+    gn -= n * np.einsum("ij,ij->i", gn, n)[:, None]  # through the normalization
+    gn /= norm
+    gn *= live  # dead faces: n = 0 above, and no gradient through them
+    g1 = _cross(e2, gn)
+    g2 = _cross(gn, e1)
     idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
     grad = scatter_add(idx, np.concatenate([g1, g2, -(g1 + g2)]), len(positions))
     return value, grad
@@ -65,13 +76,12 @@ class Regularizer:
 
     def __init__(self, num_vertices: int, faces: np.ndarray):
         self.faces = faces
-        self.edges, _ = unique_edges(faces)  # (E, 2)
-        self.lap = uniform_laplacian(num_vertices, faces)
-        self.adj_mean = face_adjacency_mean(faces)
+        self.edges, face_edges = unique_edges(faces)  # (E, 2), (F, 3)
+        self.lap = uniform_laplacian(num_vertices, faces, self.edges)
+        self.adj_mean = face_adjacency_mean(faces, face_edges)
 
     def mean_edge_length(self, positions: np.ndarray) -> float:
-        e = self.edges
-        return float(np.linalg.norm(positions[e[:, 0]] - positions[e[:, 1]], axis=1).mean())
+        return float(edge_lengths(positions, self.edges).mean())
 
     def __call__(self, positions: np.ndarray, scale: float, w_nc: float = 1.0):
         """Sum of the Laplacian and (weighted) normal-consistency losses, and gradient."""
