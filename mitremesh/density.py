@@ -220,7 +220,8 @@ def vertex_density(
         ok = vis & (z > 0) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0)
         ok &= (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
         idx = np.flatnonzero(ok)
-        total[idx] += sample_bilinear(box_filter(dmap, radius), uv[idx])
+        lookup = box_filter(dmap, radius) if radius > 0 else dmap  # no float64 copy at r = 0
+        total[idx] += sample_bilinear(lookup, uv[idx])
         count[idx] += 1
     seen = count > 0
     mean = np.where(seen, total / np.maximum(count, 1), 0.0)
