@@ -20,7 +20,9 @@ steps; ``--mesh gt|init|PATH`` for another mesh). Rows, all on that mesh:
   surface points, logit-space noise 0.25 on base colour and 0.3 on roughness, position
   jitter 0.2% of the diagonal, normal noise 0.1), written in R3DG's PLY layout and read
   back, transferred by k-NN (no fitting);
-- ``gt_cloud+ft``: the same, then material fine-tuning against the training photos.
+- ``gt_cloud+ft``: the same, then material fine-tuning against the training photos;
+- ``gt_nearest`` (diagnostic, ``--rows``): the exact GT materials of the nearest GT vertex,
+  the ceiling that the mesh's geometry and vertex density allow.
 
 Metrics on the held-out views, inside the GT object mask, on sRGB-encoded values:
 
@@ -189,7 +191,18 @@ def choose_mesh(arg: str, scene_dir: Path, meta: dict, capture, gt, iterations: 
     return load_mesh(arg), {}
 
 
-def material_row(row: str, mesh, cloud, train, train_env, cams, envs, cfg) -> tuple:
+def gt_nearest_materials(mesh, gt):
+    """``mesh`` with the GT materials of the nearest GT vertex (no noise, no fitting)."""
+    from scipy.spatial import cKDTree
+
+    _, nn = cKDTree(gt.positions).query(mesh.positions)
+    out = mesh.with_attrs([])
+    for name in ("base_color", "roughness", "metallic"):
+        out.set_attr(name, gt.attrs[name][nn])
+    return out
+
+
+def material_row(row: str, mesh, cloud, train, train_env, cams, envs, cfg, gt) -> tuple:
     """(relit renders, mesh with materials, info) of one row."""
     info: dict = {}
     t = time.perf_counter()
@@ -202,11 +215,14 @@ def material_row(row: str, mesh, cloud, train, train_env, cams, envs, cfg) -> tu
             seconds_render_per_view=res.seconds["render"] / (len(cams) * len(envs)),
         )
         return res.images, res.mesh, info
-    if row not in ("gt_cloud", "gt_cloud+ft"):
+    if row == "gt_nearest":
+        m = gt_nearest_materials(mesh, gt)
+    elif row in ("gt_cloud", "gt_cloud+ft"):
+        m, rep = transfer_materials(mesh.with_attrs([]), cloud, cfg.knn, cfg.normal_cos)
+        info["transfer_method"] = rep.method
+        info["seconds_transfer"] = time.perf_counter() - t
+    else:
         raise SystemExit(f"unknown row {row!r}")
-    m, rep = transfer_materials(mesh.with_attrs([]), cloud, cfg.knn, cfg.normal_cos)
-    info["transfer_method"] = rep.method
-    info["seconds_transfer"] = time.perf_counter() - t
     if row == "gt_cloud+ft":
         t1 = time.perf_counter()
         m, fit = fit_materials(m, train, train_env, cfg)
@@ -287,7 +303,7 @@ def main() -> int:
         cloud = load_r3dg(cloud_file)
     for row in wanted:
         t = time.perf_counter()
-        relit, m, info = material_row(row, mesh, cloud, train, train_env, cams, envs, cfg)
+        relit, m, info = material_row(row, mesh, cloud, train, train_env, cams, envs, cfg, gt)
         nvs = render_relit(m, cams, [train_env], cfg.spp_render, cfg.max_depth, cfg.seed)
         info["nvs_psnr"] = float(
             np.mean([psnr(np.clip(a, 0, 1), v.image) for a, v in zip(nvs[train_env.name], test)])
