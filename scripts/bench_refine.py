@@ -426,17 +426,18 @@ def section_speed(args, root) -> tuple[dict, str]:
     real = None
     if args.real_iterations > 0:
         real = speed_row(real_resolution_capture(cap, gt), big, gt, args.real_iterations, "800x600")
-    t0 = time.perf_counter()
-    base_mesh, base_stats = run_largesteps(cap, big, LargeStepsConfig(seconds=budget))
-    base = evaluate(renderer, cap, big, base_mesh, gt)
-    base.pop("_renders")
-    base["seconds"] = time.perf_counter() - t0
-    base["steps"] = base_stats["steps"]
-    print(f"[speed] LargeSteps: {base['steps']} steps in {base['seconds']:.0f} s", flush=True)
-    rows = [
-        dict(ours, method="mitremesh", faces_init=big.F),
-        dict(base, method="direct_projective + LargeSteps", faces_init=big.F),
-    ]
+    base = None
+    if args.largesteps:
+        t0 = time.perf_counter()
+        base_mesh, base_stats = run_largesteps(cap, big, LargeStepsConfig(seconds=budget))
+        base = evaluate(renderer, cap, big, base_mesh, gt)
+        base.pop("_renders")
+        base["seconds"] = time.perf_counter() - t0
+        base["steps"] = base_stats["steps"]
+        print(f"[speed] LargeSteps: {base['steps']} steps in {base['seconds']:.0f} s", flush=True)
+    rows = [dict(ours, method="mitremesh", faces_init=big.F)]
+    if base is not None:
+        rows.append(dict(base, method="direct_projective + LargeSteps", faces_init=big.F))
     cols = [
         "method",
         "faces_init",
@@ -472,6 +473,12 @@ def main(argv=None) -> int:
     p.add_argument("--speed-faces", type=int, default=100_000)
     p.add_argument(
         "--real-iterations", type=int, default=50, help="steps of the 800x600 row (0: skip)"
+    )
+    p.add_argument(
+        "--no-largesteps",
+        dest="largesteps",
+        action="store_false",
+        help="speed: skip the direct_projective + LargeSteps baseline",
     )
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
