@@ -305,6 +305,20 @@ def section_good_init(args, root) -> tuple[dict, str]:
     return res, table(rows, cols, title)
 
 
+#: Timed phases of the refine loop (refine's stats["seconds"]; "setup" precedes the loop;
+#: "density" includes the one refresh before the first step).
+STEP_PHASES = (
+    "scene_update",
+    "render",
+    "loss",
+    "backward",
+    "optimizer",
+    "remesh",
+    "density",
+    "checkpoint",
+)
+
+
 def subdivided(init: Mesh, faces: int) -> Mesh:
     """``init`` subdivided to at least 0.8 x ``faces`` faces (colours by nearest vertex)."""
     import trimesh
@@ -340,7 +354,7 @@ def step_cost(cap, initial: Mesh, refined: Mesh, row: dict, cfg) -> dict:
     """``step_over_primal_casts``: mean refine step time / (views per step x the primal cast
     time of one view), the cast time being the mean over the initial and refined meshes."""
     split = row["seconds_split"]
-    step_s = sum(v for k, v in split.items() if k not in ("setup", "total")) / cfg.iterations
+    step_s = sum(split.get(k, 0.0) for k in STEP_PHASES) / cfg.iterations
     casts = primal_casts(cap, [initial, refined], cfg)
     cast = float(np.mean(casts))
     cam = cap.views[0].camera
