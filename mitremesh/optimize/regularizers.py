@@ -47,8 +47,26 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
 
 
-def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: sp.csr_matrix):
-    """mean_f ‖N_f − N̄_f‖² (N̄_f: mean unit normal of the edge-adjacent faces), gradient (V, 3)."""
+def corner_scatter(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
+    """(V, 3F) 0/1 matrix summing per-corner rows ordered (corner 1, corner 2, corner 0)
+    into their vertices: the scatter of :func:`normal_consistency_loss`, cached."""
+    idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    cols = np.arange(len(idx))
+    return sp.csr_matrix((np.ones(len(idx)), (idx, cols)), shape=(num_vertices, len(idx)))
+
+
+def normal_consistency_loss(
+    positions: np.ndarray,
+    faces: np.ndarray,
+    adj_mean: sp.csr_matrix,
+    adj_mean_t: sp.csr_matrix | None = None,
+    scatter: sp.csr_matrix | None = None,
+):
+    """mean_f ‖N_f − N̄_f‖² (N̄_f: mean unit normal of the edge-adjacent faces), gradient (V, 3).
+
+    ``adj_mean_t`` (``adj_mean.T`` as CSR) and ``scatter`` (:func:`corner_scatter`) are
+    optional caches of topology-only operators (see :class:`Regularizer`).
+    """
     v0 = positions[faces[:, 0]]
     e1, e2 = positions[faces[:, 1]] - v0, positions[faces[:, 2]] - v0
     c = _cross(e1, e2)
@@ -60,15 +78,17 @@ def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: 
     r = n - adj_mean @ n  # (F, 3) residual N_f - mean of neighbours
     nf = max(len(faces), 1)
     value = float(np.einsum("ij,ij->", r, r) / nf)
-    gn = (2.0 / nf) * (r - adj_mean.T @ r)
+    gn = (2.0 / nf) * (r - (adj_mean.T if adj_mean_t is None else adj_mean_t) @ r)
     gn -= n * np.einsum("ij,ij->i", gn, n)[:, None]  # through the normalization
     gn /= norm
     gn *= live  # dead faces: n = 0 above, and no gradient through them
     g1 = _cross(e2, gn)
     g2 = _cross(gn, e1)
+    corners = np.concatenate([g1, g2, -(g1 + g2)])  # (3F, 3)
+    if scatter is not None:
+        return value, scatter @ corners
     idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    grad = scatter_add(idx, np.concatenate([g1, g2, -(g1 + g2)]), len(positions))
-    return value, grad
+    return value, scatter_add(idx, corners, len(positions))
 
 
 class Regularizer:
@@ -79,6 +99,8 @@ class Regularizer:
         self.edges, face_edges = unique_edges(faces)  # (E, 2), (F, 3)
         self.lap = uniform_laplacian(num_vertices, faces, self.edges)
         self.adj_mean = face_adjacency_mean(faces, face_edges)
+        self.adj_mean_t = self.adj_mean.T.tocsr()
+        self.scatter = corner_scatter(num_vertices, faces)
 
     def mean_edge_length(self, positions: np.ndarray) -> float:
         return float(edge_lengths(positions, self.edges).mean())
@@ -88,12 +110,15 @@ class Regularizer:
         v1, g1 = laplacian_loss(positions, self.lap, scale)
         if w_nc <= 0:
             return v1, g1, {"laplacian": v1, "normal_consistency": 0.0}
-        v2, g2 = normal_consistency_loss(positions, self.faces, self.adj_mean)
+        v2, g2 = normal_consistency_loss(
+            positions, self.faces, self.adj_mean, self.adj_mean_t, self.scatter
+        )
         return v1 + w_nc * v2, g1 + w_nc * g2, {"laplacian": v1, "normal_consistency": v2}
 
 
 __all__ = [
     "Regularizer",
+    "corner_scatter",
     "face_adjacency_mean",
     "laplacian_loss",
     "normal_consistency_loss",
