@@ -299,6 +299,11 @@ class RefineConfig:
         checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
         seed: seed of the per-step choice of training views (remeshing draws from
             ``remesh.seed``; render noise from the step number).
+        background: what the renders are composited onto before they are compared with
+            the photos (see :mod:`mitremesh.io.background`): "auto" (detected from the
+            photos outside the masks: a constant colour, or "photo" where it is not
+            constant), "photo" (the photo itself outside the masks), "black", "white" or
+            "R,G,B". It replaces render.background during refinement.
         deterministic: run Dr.Jit single-threaded so that a run, and a run resumed from a
             checkpoint, repeat bit for bit (multi-threaded atomic gradient sums vary in
             their last bits). Costs speed on machines with many cores.
@@ -315,6 +320,7 @@ class RefineConfig:
     density_every: int = 5
     checkpoint_every: int = 100
     seed: int = 0
+    background: str = "auto"
     deterministic: bool = False
     render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
     #: key -> (old default, where the setting went): older config files load while the
@@ -484,7 +490,9 @@ class SceneConfig:
         held_out_every: every k-th view is held out for testing (3DGS convention: 8).
         envmap: lit scene light: an EXR path, or None for ../shared/data/envmaps/envmap3.exr
             when present and a generated sky otherwise.
-        background: RGB where no surface is hit (composited into the images).
+        background: what is behind the object in the photos: an RGB triple, "black",
+            "white" or "noise" (a smooth random colour texture, new in every view). Black
+            gives straight-alpha RGBA photos; anything else RGB photos plus ``masks/``.
     """
 
     views: int = 24
@@ -497,7 +505,7 @@ class SceneConfig:
     fov_deg: float = 40.0
     held_out_every: int = 8
     envmap: str | None = None
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    background: tuple[float, float, float] | str = (0.0, 0.0, 0.0)
 
 
 @dataclasses.dataclass

@@ -128,8 +128,9 @@ def refine_to_folder(
     refined = result.mesh.with_attrs(["color"])
 
     test_ids = list(capture.test_ids) or list(capture.train_ids)[:3]
-    m_init, r_init = render_metrics(renderer, capture, result.initial, test_ids)
-    m_ref, r_ref = render_metrics(renderer, capture, refined, test_ids)
+    bg = result.background
+    m_init, r_init = render_metrics(renderer, capture, result.initial, test_ids, background=bg)
+    m_ref, r_ref = render_metrics(renderer, capture, refined, test_ids, background=bg)
     summary = {
         "vertices_init": result.initial.V,
         "faces_init": result.initial.F,
@@ -165,7 +166,7 @@ def refine_to_folder(
     show = test_ids[:3]
     before_after_png(
         out / "before_after.png",
-        [capture.views[i].image for i in show],
+        [bg.photo(capture.views[i]) for i in show],
         [r_init[i] for i in show],
         [r_ref[i] for i in show],
     )

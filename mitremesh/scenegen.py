@@ -6,18 +6,23 @@ Folder layout (the cross-module contract)::
     OUT/scene.json        metadata: meshes, bbox diagonal, Chamfer of the initial mesh, ...
     OUT/gt.ply            ground truth (uchar colours; lit: base_color_0..2, roughness, metallic)
     OUT/init.ply          coarse initial mesh (uchar colours)
-    OUT/images/view_000.png ...  RGBA: linear RGB as rendered on the background, alpha = coverage
+    OUT/images/view_000.png ...  black background: RGBA, straight alpha (linear colour, coverage)
+                                 other backgrounds: RGB photo on the background, plus
+    OUT/masks/view_000.png ...   (other backgrounds only) coverage > 0.5
     OUT/materials/view_000_albedo.png, view_000_roughness.png   (lit scene only)
     OUT/envmap.exr        (lit scene only) the light the images were rendered under
 
 Unlit images are what the vertex-colour renderer shows: the interpolated vertex colour at
-the first hit, no shading, on the background colour (black by default). They come from
-:func:`reference_render`, a small primal renderer independent of the differentiable one
-(stratified n×n samples per pixel, box filter). The RGB channels hold the render itself
-(for a black background: colour premultiplied by coverage), so a loader that reads RGB as
-stored gets exactly what the renderer produces; alpha is the pixel coverage. The lit scene
-uses a ``principled`` BSDF reading per-vertex base colour, roughness and metallic, an
-``envmap`` emitter and the ``path`` integrator.
+the first hit, no shading. They come from :func:`reference_render`, a small primal renderer
+independent of the differentiable one (stratified n×n samples per pixel, box filter). On
+the default black background they are RGBA with straight alpha (the mean colour of the
+samples that hit, alpha = coverage), as NeRF-synthetic images are; a loader compositing
+them onto black gets exactly what the renderer produces. Any other background
+(``SceneConfig.background``: an RGB triple, ``"white"`` or ``"noise"``, a smooth random
+colour texture different in every view) is baked into RGB photos the way a camera sees it,
+``coverage·colour + (1 - coverage)·B``, with binary masks in ``masks/``, as in a studio or
+DTU capture. The lit scene uses a ``principled`` BSDF reading per-vertex base colour,
+roughness and metallic, an ``envmap`` emitter and the ``path`` integrator.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -37,10 +43,12 @@ from . import backend
 from .atomic import write_text_atomic
 from .backend import keys
 from .config import SceneConfig
+from .errors import InputError
 from .geometry import bbox_diagonal, bounding_box
+from .io.background import parse_background
 from .io.camera import Camera, orbit_cameras
 from .io.cameras import save_nerf
-from .io.images import write_image
+from .io.images import write_image, write_mask
 from .io.meshes import save_mesh
 from .mesh import Mesh
 from .procedural import build_object
@@ -187,25 +195,72 @@ def _lit_scene(gt: Mesh, envmap_file: Path, cfg: SceneConfig):
     )
 
 
+def scene_background(spec) -> tuple[float, float, float] | str:
+    """``SceneConfig.background`` as an RGB triple or ``"noise"`` (names: black, white).
+
+    Raises:
+        InputError: for anything else.
+    """
+    if isinstance(spec, str) and spec.strip().lower() == "noise":
+        return "noise"
+    parsed = parse_background(spec)
+    if isinstance(parsed, str):
+        raise InputError(f"background: expected black, white, noise or R,G,B, got {spec!r}")
+    return parsed
+
+
+def noise_background(height: int, width: int, seed: int) -> np.ndarray:
+    """(H, W, 3) float32 smooth random colour texture in [0.05, 0.95] (a cluttered backdrop).
+
+    Octaves of uniform random colour grids (cells of 1/4 down to 1/32 of the image),
+    bilinearly upsampled and summed with halving weights, then stretched per channel.
+    """
+    rng = np.random.default_rng(seed)
+    out = np.zeros((height, width, 3), np.float32)
+    for k, cells in enumerate((4, 8, 16, 32)):
+        grid = rng.random((cells + 1, cells + 1, 3)).astype(np.float32)
+        out += 0.5**k * cv2.resize(grid, (width, height), interpolation=cv2.INTER_LINEAR)
+    lo, hi = out.min(axis=(0, 1)), out.max(axis=(0, 1))
+    return (0.05 + 0.9 * (out - lo) / np.maximum(hi - lo, 1e-6)).astype(np.float32)
+
+
+def _write_photo(out: Path, name: str, rgb: np.ndarray, alpha: np.ndarray, bg) -> None:
+    """Write a view: straight-alpha RGBA on black, else the photo on ``bg`` plus its mask.
+
+    Args:
+        rgb: (H, W, 3) straight colour (mean over the samples that hit).
+        alpha: (H, W) coverage. bg: (3,) colour or (H, W, 3) image.
+    """
+    a = alpha[..., None]
+    if isinstance(bg, np.ndarray) and bg.ndim == 1 and not bg.any():
+        write_image(out / "images" / f"{name}.png", np.concatenate([rgb, a], axis=2))
+        return
+    write_image(out / "images" / f"{name}.png", rgb * a + bg * (1 - a))
+    write_mask(out / "masks" / f"{name}.png", alpha > 0.5)
+
+
 def _render_views(scene, cams: list[Camera], out: Path, cfg: SceneConfig, lit: bool) -> None:
-    bg = np.asarray(cfg.background, dtype=np.float32)
+    spec = scene_background(cfg.background)
     n_lit = math.ceil(math.sqrt(cfg.lit_spp)) ** 2
     attrs = {"vertex_base_color": 3, "vertex_roughness": 1} if lit else {keys.VERTEX_COLOR: 3}
     for k, cam in enumerate(tqdm(cams, desc="render views", leave=False, disable=None)):
-        images, alpha = reference_render(scene, cam, attrs, cfg.spp)
-        a = alpha[..., None]
-        if lit:
-            albedo = images["vertex_base_color"] * a + bg * (1 - a)
-            stem = out / "materials" / cam.name
-            write_image(f"{stem}_albedo.png", np.concatenate([albedo, a], axis=2))
-            write_image(f"{stem}_roughness.png", images["vertex_roughness"][..., 0])
-            # the photo's coverage is that of the path tracer's own samples
-            radiance, alpha = _render_lit(scene, cam, n_lit, seed=cfg.seed * 1000 + k)
-            a = alpha[..., None]
-            rgb = radiance + bg * (1 - a)
+        if spec == "noise":
+            bg = noise_background(cam.height, cam.width, seed=cfg.seed * 1000 + k)
         else:
-            rgb = images[keys.VERTEX_COLOR] * a + bg * (1 - a)
-        write_image(out / "images" / f"{cam.name}.png", np.concatenate([rgb, a], axis=2))
+            bg = np.asarray(spec, dtype=np.float32)
+        images, alpha = reference_render(scene, cam, attrs, cfg.spp)
+        if lit:
+            stem = out / "materials" / cam.name
+            albedo = np.concatenate([images["vertex_base_color"], alpha[..., None]], axis=2)
+            write_image(f"{stem}_albedo.png", albedo)
+            write_image(f"{stem}_roughness.png", images["vertex_roughness"][..., 0])
+            # the photo's coverage is that of the path tracer's own samples; its radiance is
+            # black where the env map is seen, i.e. premultiplied
+            radiance, alpha = _render_lit(scene, cam, n_lit, seed=cfg.seed * 1000 + k)
+            rgb = radiance / np.maximum(alpha, 1e-6)[..., None]
+        else:
+            rgb = images[keys.VERTEX_COLOR]
+        _write_photo(out, cam.name, rgb, alpha, bg)
 
 
 # ---------------------------------------------------------------------------------------
@@ -231,6 +286,7 @@ def make_scene(name: str, out: str | os.PathLike, cfg: SceneConfig | None = None
             f"views={cfg.views}, resolution={cfg.resolution}, spp={cfg.spp}, "
             f"lit_spp={cfg.lit_spp})"
         )
+    scene_background(cfg.background)  # validate before any work
     t0 = time.perf_counter()
     out = Path(out)
     obj = build_object(name, gt_faces=cfg.gt_faces, seed=cfg.seed)
@@ -275,6 +331,7 @@ def _metadata(name: str, obj, cfg: SceneConfig, held_out: list[int], extra: dict
     gt, init, cd = obj.gt, obj.init, obj.init_info["chamfer"]
     lo, hi = bounding_box(gt.positions)
     ref_spp = math.ceil(math.sqrt(cfg.spp)) ** 2
+    bg = scene_background(cfg.background)
     return {
         "name": name,
         "kind": name,
@@ -297,8 +354,12 @@ def _metadata(name: str, obj, cfg: SceneConfig, held_out: list[int], extra: dict
         "fscore_init": cd["fscore"],
         "fscore_threshold": cd["threshold"],
         "held_out": held_out,
-        "images": "RGBA PNG: linear RGB of the render on the background, alpha = coverage",
-        "background": list(cfg.background),
+        "images": (
+            "RGBA PNG, straight alpha: linear colour, alpha = coverage"
+            if bg == (0.0, 0.0, 0.0)
+            else "RGB PNG: linear colour over the background; masks/ hold coverage > 0.5"
+        ),
+        "background": bg if isinstance(bg, str) else list(bg),
         "color_space": "linear",
         "coverage_spp": ref_spp,
         **extra,

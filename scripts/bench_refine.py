@@ -58,9 +58,9 @@ def scene(name: str, root: Path, views: int, res: int) -> tuple:
     return cap, load_mesh(out / meta["init_mesh"]), load_mesh(out / meta["gt_mesh"])
 
 
-def evaluate(renderer, cap, initial: Mesh, refined: Mesh, gt: Mesh) -> dict:
-    m0, r0 = render_metrics(renderer, cap, initial, cap.test_ids)
-    m1, r1 = render_metrics(renderer, cap, refined, cap.test_ids)
+def evaluate(renderer, cap, initial: Mesh, refined: Mesh, gt: Mesh, background=None) -> dict:
+    m0, r0 = render_metrics(renderer, cap, initial, cap.test_ids, background=background)
+    m1, r1 = render_metrics(renderer, cap, refined, cap.test_ids, background=background)
     return {
         "cd_init": chamfer(initial, gt)["mean"],
         "cd_refined": chamfer(refined, gt)["mean"],
@@ -81,7 +81,8 @@ def run_one(cap, init, gt, cfg, renderer=None) -> dict:
     t0 = time.perf_counter()
     res = refine(cap, init, cfg, progress=False, renderer=renderer)
     seconds = time.perf_counter() - t0
-    row = evaluate(renderer, cap, res.initial, res.mesh.with_attrs(["color"]), gt)
+    row = evaluate(renderer, cap, res.initial, res.mesh.with_attrs(["color"]), gt, res.background)
+    row["background"] = res.stats["background"]
     row["seconds"] = seconds
     row["_refined"] = res.mesh.with_attrs(["color"])
     row["seconds_split"] = {k: round(v, 2) for k, v in res.stats["seconds"].items()}

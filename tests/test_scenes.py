@@ -182,8 +182,13 @@ def test_scene_folder_loads_as_nerf(scene_dirs, name):
     assert raw.shape == (40, 40, 4)
     empty = raw[..., 3] == 0
     assert empty.any() and (raw[empty][:, :3] == 0).all()  # black background
-    if name == "band":  # unlit on black: colour = straight colour x coverage <= coverage
-        assert (raw[..., :3].max(axis=2).astype(int) <= raw[..., 3].astype(int) + 1).all()
+    if name == "band":  # straight alpha: the loader composites onto black, alpha x colour
+        a = raw[..., 3:].astype(np.float32) / 255
+        expect = raw[..., :3].astype(np.float32) / 255 * a
+        np.testing.assert_allclose(view.image, expect, atol=1e-6)
+        np.testing.assert_allclose(view.alpha, a[..., 0], atol=1e-6)
+        partial = (a[..., 0] > 0.05) & (a[..., 0] < 0.95)
+        assert (raw[partial][:, :3].max(axis=1) > raw[partial][:, 3] + 2).any()
     gt = load_mesh(path / meta["gt_mesh"])
     init = load_mesh(path / meta["init_mesh"])
     assert gt.F == meta["gt_faces"] and init.F == meta["init_faces"]
@@ -272,10 +277,28 @@ def test_cli_make_scene_with_background(tmp_path, capsys):
     argv += ["--gt-faces", "2000", "--spp", "4", "--background", "0.2", "0.4", "0.6"]
     assert main(argv) == 0
     assert "% of the diagonal" in capsys.readouterr().out
-    raw = read_raw(tmp_path / "images" / "view_001.png")
-    assert raw[0, 0, 3] == 0 and tuple(raw[0, 0, :3]) == (51, 102, 153)
+    raw = read_raw(tmp_path / "images" / "view_001.png")  # an RGB photo on the background
+    assert raw.shape == (24, 24, 3) and tuple(raw[0, 0]) == (51, 102, 153)
     meta = json.loads((tmp_path / "scene.json").read_text())
     assert meta["background"] == [0.2, 0.4, 0.6] and meta["held_out"] == [0]
+    mask = read_raw(tmp_path / "masks" / "view_001.png")
+    assert mask[0, 0] == 0 and mask.max() == 255
+
+
+def test_cli_make_scene_noise_background_loads_with_masks(tmp_path):
+    from mitremesh.cli import main
+    from mitremesh.io.capture import load_capture
+
+    argv = ["make-scene", "band", str(tmp_path), "--views", "2", "--res", "32"]
+    assert main(argv + ["--gt-faces", "2000", "--spp", "4", "--background", "noise"]) == 0
+    cap = load_capture(tmp_path)
+    v0, v1 = cap.views
+    assert v0.alpha is None and v0.mask is not None and 0.05 < v0.mask.mean() < 0.9
+    outside = ~v0.mask
+    assert v0.image[outside].std(axis=0).min() > 0.05  # textured, not constant
+    assert np.abs(v0.image[outside].mean(0) - v1.image[~v1.mask].mean(0)).max() > 0.01
+    assert json.loads((tmp_path / "scene.json").read_text())["background"] == "noise"
+    assert main(argv + ["--background", "purple"]) == 2
 
 
 def test_reference_render_chunking_is_invisible(mi, monkeypatch):

@@ -47,11 +47,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envmap", type=str, help="light of the lit scene, an EXR file")
     p.add_argument(
         "--background",
-        type=float,
-        nargs=3,
-        default=d.background,
-        metavar=("R", "G", "B"),
-        help="background colour composited into the images (black)",
+        nargs="+",
+        default=["black"],
+        metavar="BG",
+        help="behind the object: black (default: RGBA photos), white, noise (random colour "
+        "texture) or R,G,B; non-black gives RGB photos plus masks/",
     )
     p.add_argument(
         "--held-out-every",
@@ -73,10 +73,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("make-scene needs NAME and OUT (or --list)")
     if args.name not in OBJECTS:
         raise InputError(f"unknown scene {args.name!r}; known: {', '.join(OBJECTS)}")
-    from ..scenegen import make_scene
-
     given = {f.name: getattr(args, f.name) for f in fields(SceneConfig) if hasattr(args, f.name)}
-    given["background"] = tuple(given["background"])
+    from ..scenegen import make_scene, scene_background
+
+    given["background"] = scene_background(",".join(given["background"]))
     cfg = SceneConfig(**given)
     meta = make_scene(args.name, args.out, cfg)
     print(

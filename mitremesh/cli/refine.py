@@ -36,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     cfg.add_argument("--config", type=Path, help="TOML config (see config.toml of a run)")
     cfg.add_argument("--preset", default="synthetic", help="synthetic | dtu | dtc | fast")
     cfg.add_argument("--iterations", type=int, help="override the number of steps")
+    cfg.add_argument(
+        "--background",
+        help="behind the object in the photos: auto (detect from the photos outside the "
+        "masks; default), photo (the photo itself, for clutter), black, white or R,G,B",
+    )
     cfg.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     cfg.add_argument(
         "--deterministic",
@@ -63,6 +68,7 @@ def build_config(args):
     apply_overrides(cfg, args, [
         ("iterations", "iterations"),
         ("deterministic", "deterministic"),
+        ("background", "background"),
         ("no_rgb", "loss.w_rgb", 0.0),
         ("no_geo", "loss.w_geo", 0.0),
         ("no_telc", "remesh.use_density", False),

@@ -15,7 +15,7 @@ folder content                                             format
 a ``.xml`` file                                            ``mitsuba`` scene (see below)
 =========================================================  ==========================
 
-Masks: NeRF alpha channels; COLMAP ``masks/<image name>``, ``masks/<image name>.png`` or
+Masks: NeRF alpha channels or ``masks/<image stem>.png`` beside ``images/``; COLMAP ``masks/<image name>``, ``masks/<image name>.png`` or
 ``masks/<image stem>.png`` beside ``images/``; DTU ``mask/`` folder or ``mask_<i>.png``
 files next to the images; DTC ``maskNNNNNNN.png``; Mitsuba see
 :mod:`mitremesh.render.scene_xml`.
@@ -68,8 +68,8 @@ from .images import (
     IMAGE_SUFFIXES,
     image_size,
     linear_to_srgb,
-    read_image,
     read_mask,
+    read_rgba,
     resample_rows,
     resize_image,
 )
@@ -83,12 +83,18 @@ FORMATS = ("nerf", "colmap", "dtu", "dtc", "mitsuba")
 
 @dataclass
 class View:
-    """One photo: ``image`` (H, W, 3) float32 linear-as-stored, ``mask`` (H, W) bool or None."""
+    """One photo: ``image`` (H, W, 3) float32 linear-as-stored, ``mask`` (H, W) bool or None.
+
+    ``alpha`` (H, W) float32 is the coverage of an RGBA photo (straight alpha); its
+    ``image`` is then premultiplied, i.e. the photo over black (see
+    :mod:`mitremesh.io.background`). None for photos without an alpha channel.
+    """
 
     name: str
     camera: Camera
     image: np.ndarray
     mask: np.ndarray | None = None
+    alpha: np.ndarray | None = None
 
 
 @dataclass
@@ -177,12 +183,21 @@ def drop_missing(idx: CaptureIndex, where: str, skip_missing: bool) -> CaptureIn
     )
 
 
+def mask_file(mask_dir: Path, name: str) -> Path | None:
+    """The mask of image ``name`` in ``mask_dir``: ``name``, ``name.png`` or ``stem.png``."""
+    m = mask_dir / name
+    for cand in (m, m.with_name(m.name + ".png"), m.with_suffix(".png")):
+        if cand.is_file():
+            return cand
+    return None
+
+
 def _index_nerf(path: Path, skip_missing: bool) -> CaptureIndex:
     cs = camfmt.load_nerf(path)
     root = path if path.is_dir() else path.parent
-    idx = CaptureIndex(
-        "nerf", root, cs.cameras, cs.image_paths, [None] * len(cs.cameras), cs.test_ids, cs.meta
-    )
+    # photos without alpha (a real background) may have masks in masks/ beside images/
+    masks = [mask_file(p.parent.parent / "masks", p.name) for p in cs.image_paths]
+    idx = CaptureIndex("nerf", root, cs.cameras, cs.image_paths, masks, cs.test_ids, cs.meta)
     return drop_missing(idx, cs.meta["source"][0], skip_missing)
 
 
@@ -190,9 +205,7 @@ def _index_colmap(path: Path, skip_missing: bool) -> CaptureIndex:
     cs = colmap.load_colmap(path)
     masks = []
     for name in cs.meta["names"]:
-        m = path / "masks" / name
-        cands = (m, m.with_name(m.name + ".png"), m.with_suffix(".png"))
-        masks.append(next((c for c in cands if c.is_file()), None))
+        masks.append(mask_file(path / "masks", name))
     idx = CaptureIndex("colmap", path, cs.cameras, cs.image_paths, masks, None, cs.meta)
     where = cs.meta["source"][0] + ("/images.txt" if cs.meta["model"] == "text" else "/images.bin")
     return drop_missing(idx, where, skip_missing)
@@ -336,23 +349,27 @@ def color_space(idx: CaptureIndex) -> str:
 
 
 def _read_view(idx: CaptureIndex, cam: Camera, ip: Path, mp: Path | None, space: str):
-    """(image, mask) of one view: size checks, undistortion, EXR -> sRGB when needed."""
+    """(image, mask, has_alpha) of one view: size checks, undistortion, EXR -> sRGB when
+    needed; an RGBA photo's image is premultiplied (H, W, 4) with its alpha last."""
     if image_size(ip) != (cam.width, cam.height):
         raise InputError(
             f"{ip}: image is {'x'.join(map(str, image_size(ip)))} but its camera says "
             f"{cam.width}x{cam.height}"
         )
-    image, mask = read_image(ip)
+    image, alpha = read_rgba(ip)
+    mask = None if alpha is None else alpha > 0.5
     if mp is not None:
         mask = read_mask(mp)
         if mask.shape != image.shape[:2]:
             raise InputError(f"{mp}: mask is {mask.shape[::-1]}, image {image.shape[1::-1]}")
+    if space == "srgb" and ip.suffix.lower() == ".exr":  # linear HDR photo -> display values
+        image = linear_to_srgb(image).astype(np.float32)
+    if alpha is not None:  # alpha rides along as a 4th channel through the resampling
+        image = np.concatenate([image, alpha[..., None]], axis=2)
     coeffs = idx.meta.get("distortion", {}).get(cam.name)
     if coeffs is not None:
         image, mask = undistort(cam, coeffs, image, mask)
-    if space == "srgb" and ip.suffix.lower() == ".exr":  # linear HDR photo -> display values
-        image = linear_to_srgb(image).astype(np.float32)
-    return image, mask
+    return image, mask, alpha is not None
 
 
 def check_downscale(downscale) -> None:
@@ -373,7 +390,7 @@ def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -
     space = color_space(idx)
     views, row_scale = [], {}
     for cam, ip, mp in zip(idx.cameras, idx.image_paths, idx.mask_paths):
-        image, mask = _read_view(idx, cam, ip, mp, space)
+        image, mask, has_alpha = _read_view(idx, cam, ip, mp, space)
         if downscale != 1:
             cam = cam.scaled(1.0 / float(downscale))
             image = resize_image(image, cam.width, cam.height)
@@ -389,7 +406,11 @@ def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -
                 + (f" at --downscale {downscale}" if downscale != 1 else "")
                 + "; expected the object to cover part of every view"
             )
-        views.append(View(cam.name, cam, np.ascontiguousarray(image, np.float32), mask))
+        alpha = None
+        if has_alpha:
+            image, alpha = image[..., :3], np.ascontiguousarray(image[..., 3], np.float32)
+        image = np.ascontiguousarray(image, np.float32)
+        views.append(View(cam.name, cam, image, mask, alpha))
     if idx.test_ids is not None:
         test = sorted(idx.test_ids)
         train = [i for i in range(len(views)) if i not in set(test)]

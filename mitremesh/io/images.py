@@ -149,6 +149,42 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
     return int(img.shape[1]), int(img.shape[0])
 
 
+def read_rgba(
+    path: str | os.PathLike, downscale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Read a colour image and its alpha channel, premultiplied.
+
+    Alpha is taken as *straight* (unassociated), as PNG defines it and as NeRF-synthetic
+    renders store it: the photo over a background ``B`` is ``α·RGB + (1-α)·B``. The colour
+    returned is ``α·RGB`` (the photo over black), which area-averages correctly and which
+    :func:`mitremesh.io.background.composite` puts onto any other background.
+
+    Args:
+        path: PNG/JPG/EXR/TIFF file (8/16-bit or float; grey, RGB or RGBA).
+        downscale: divide width and height by this factor (>= 1) with area averaging.
+
+    Returns:
+        image: (H, W, 3) float32, linear-as-stored (see module doc), premultiplied.
+        alpha: (H, W) float32 coverage in [0, 1], or None without an alpha channel.
+    """
+    raw = read_raw(path)
+    img = to_float(raw)
+    if img.ndim == 2:
+        img = img[..., None]
+    if img.shape[2] not in (1, 2, 3, 4):
+        raise FormatError(f"{path}: expected 1-4 channels, got {img.shape[2]}")
+    alpha = None
+    if img.shape[2] in (2, 4):
+        alpha = np.clip(img[..., -1], 0.0, 1.0)
+        img = img[..., :-1] * alpha[..., None]
+    if img.shape[2] == 1:
+        img = np.repeat(img, 3, axis=2)
+    if downscale != 1:
+        img = downscale_image(img, downscale)
+        alpha = None if alpha is None else downscale_image(alpha, downscale)
+    return np.ascontiguousarray(img, np.float32), alpha
+
+
 def read_image(
     path: str | os.PathLike, downscale: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -159,26 +195,12 @@ def read_image(
         downscale: divide width and height by this factor (>= 1) with area averaging.
 
     Returns:
-        image: (H, W, 3) float32, linear-as-stored (see module doc).
+        image: (H, W, 3) float32, linear-as-stored; RGBA files composited onto black
+            (straight alpha, see :func:`read_rgba`).
         mask: (H, W) bool (alpha > 0.5) when the file has an alpha channel, else None.
     """
-    raw = read_raw(path)
-    img = to_float(raw)
-    if img.ndim == 2:
-        img = img[..., None]
-    if img.shape[2] not in (1, 2, 3, 4):
-        raise FormatError(f"{path}: expected 1-4 channels, got {img.shape[2]}")
-    alpha = None
-    if img.shape[2] in (2, 4):
-        alpha = img[..., -1]
-        img = img[..., :-1]
-    if img.shape[2] == 1:
-        img = np.repeat(img, 3, axis=2)
-    if downscale != 1:
-        img = downscale_image(img, downscale)
-        alpha = None if alpha is None else downscale_image(alpha, downscale)
-    mask = None if alpha is None else alpha > 0.5
-    return np.ascontiguousarray(img), mask
+    img, alpha = read_rgba(path, downscale)
+    return img, None if alpha is None else alpha > 0.5
 
 
 def read_mask(path: str | os.PathLike, downscale: float = 1.0) -> np.ndarray:

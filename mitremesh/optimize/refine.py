@@ -18,6 +18,7 @@ from tqdm import tqdm
 from .. import backend
 from ..config import RefineConfig
 from ..geometry import bbox_diagonal, mean_edge_length
+from ..io.background import Background, composite, parse_background, resolve_background
 from ..mesh import Mesh
 from ..remesh import remesh
 from ..render.renderer import MeshRenderer
@@ -51,11 +52,13 @@ class RefineResult:
         mesh: the refined mesh (positions, faces, ``color`` and the optimizer columns).
         initial: the initial mesh as used (with estimated colours if it had none).
         stats: per-step losses, vertex counts, remesh reports and timings (JSON-ready).
+        background: what the renders were composited onto (evaluate with the same).
     """
 
     mesh: Mesh
     initial: Mesh
     stats: dict = field(default_factory=dict)
+    background: Background | None = None
 
 
 class _Timer:
@@ -140,6 +143,7 @@ class _Run:
     hi_lim: float
     pseudo: dict
     dmaps: dict
+    background: Background
     timer: _Timer
     ckpt_path: Path | None
     state: Mesh | None = None
@@ -188,6 +192,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     with timer("setup"):
         initial = prepare_initial(capture, mesh, renderer, train_ids)
         seen, cover = view_coverage(renderer, capture, train_ids, initial)
+        background = run_background(capture, cfg, renderer, initial)
         diag = bbox_diagonal(initial.positions)
         lo_lim, hi_lim = (float(x) * diag for x in cfg.edge_limits)
         if cfg.min_edge_pixels > 0:
@@ -209,11 +214,12 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         hi_lim=hi_lim,
         pseudo=pseudo,
         dmaps=dmaps,
+        background=background,
         timer=timer,
         ckpt_path=Path(out_dir) / CHECKPOINT if out_dir is not None else None,
     )
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
-    run.images = {i: capture.views[i].image for i in train_ids}
+    run.images = {i: background.photo(capture.views[i]) for i in train_ids}
     run.masks = {i: capture.views[i].mask for i in train_ids}
     run.rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in run.masks.items()}
     run.nonfinite_start = tuple(renderer.scene.nonfinite_rows)
@@ -329,6 +335,7 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
                 run.diag,
                 terms,
                 len(views),
+                run.background.image(v),
             )
         with timer("backward"):
             renderer.backward(v, grads, seed=seed)
@@ -414,8 +421,32 @@ def _finish(run: _Run) -> RefineResult:
     }
     prev = stats.get("nonfinite_gradient_rows", {})  # earlier segments of a resumed run
     stats["nonfinite_gradient_rows"] = {k: v + int(prev.get(k, 0)) for k, v in counts.items()}
+    stats["background"] = run.background.summary()
     _checkpoint(run)
-    return RefineResult(mesh=state, initial=run.initial, stats=stats)
+    return RefineResult(mesh=state, initial=run.initial, stats=stats, background=run.background)
+
+
+def run_background(capture, cfg: RefineConfig, renderer: MeshRenderer, initial: Mesh):
+    """The capture's :class:`Background` for ``cfg.background``, set on ``renderer``.
+
+    Views without masks are told from their background by the initial mesh's coverage
+    (rendered alpha > 0.5) when the background has to be detected.
+    """
+    masks = None
+    views = capture.views
+    if isinstance(parse_background(cfg.background), str) and any(v.mask is None for v in views):
+        renderer.set_mesh(
+            initial.positions, initial.faces, initial.attrs["color"], requires_grad=False
+        )
+        masks = {
+            i: renderer.render(i, channels=("alpha",), seed=10_000 + i)["alpha"] > 0.5
+            for i in range(len(views))
+            if views[i].mask is None
+        }
+    bg = resolve_background(capture, cfg.background, capture.train_ids, masks)
+    renderer.set_background(bg.render_color)
+    log.info("background %s %s: %s", bg.mode, ", ".join(f"{c:.3f}" for c in bg.color), bg.source)
+    return bg
 
 
 def pixel_footprint(mesh: Mesh, cams) -> float:
@@ -435,20 +466,33 @@ def erode(mask, pixels: int):
     return cv2.erode(mask.astype(np.uint8), k).astype(bool)
 
 
-def _image_losses(out, image, mask, rgb_mask, pgt, cfg: RefineConfig, diag, terms, nviews):
-    """Losses of one rendered view; returns the image-space gradients by channel."""
+def _image_losses(
+    out, image, mask, rgb_mask, pgt, cfg: RefineConfig, diag, terms, nviews, bg_image=None
+):
+    """Losses of one rendered view; returns the image-space gradients by channel.
+
+    ``bg_image`` (H, W, 3) is a per-pixel background: the render (made over black) is
+    composited onto it here, and the gradient reaches alpha as -Σ_c dL/drgb_c·B_c.
+    Without a mask the photometric loss covers the rendered coverage (alpha > 0.5)
+    eroded by ``loss.rgb_mask_erode``, and there is no silhouette term.
+    """
     lc = cfg.loss
     grads = {}
     w = 1.0 / nviews
     if lc.w_rgb > 0:
-        val, g = rgb_loss(out["rgb"], image, rgb_mask, lc.ssim_weight)
+        rgb = out["rgb"] if bg_image is None else composite(out["rgb"], out["alpha"], bg_image)
+        if mask is None:
+            rgb_mask = erode(out["alpha"] > 0.5, lc.rgb_mask_erode)
+        val, g = rgb_loss(rgb, image, rgb_mask, lc.ssim_weight)
         terms["rgb"] += w * lc.w_rgb * val
         grads["rgb"] = (w * lc.w_rgb) * g
+        if bg_image is not None:
+            grads["alpha"] = -(grads["rgb"] * bg_image).sum(axis=2)
     if mask is not None and lc.w_mask > 0:
         target = mask.astype(np.float32)
         val, g = masked_l1(out["alpha"], target, np.ones_like(target, dtype=bool))
         terms["mask"] += w * lc.w_mask * val
-        grads["alpha"] = (w * lc.w_mask) * g
+        grads["alpha"] = grads.get("alpha", 0.0) + (w * lc.w_mask) * g
     if pgt is not None and lc.w_geo > 0:
         valid = (pgt["alpha"] > 0.5) & (out["alpha"] > 0.5)
         vd, gd = masked_l1(out["depth"] / diag, pgt["depth"] / diag, valid)

@@ -8,28 +8,48 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_bytes_atomic
+from ..io.background import Background, composite
 from ..mesh import Mesh
 from ..metrics import psnr, ssim
 from ..render.renderer import MeshRenderer
 
 
-def render_metrics(renderer: MeshRenderer, capture, mesh: Mesh, view_ids, spp: int = 4) -> dict:
+def render_metrics(
+    renderer: MeshRenderer,
+    capture,
+    mesh: Mesh,
+    view_ids,
+    spp: int = 4,
+    background: Background | None = None,
+) -> dict:
     """Mean PSNR/SSIM of ``mesh`` renders against the photos of ``view_ids``.
+
+    Args:
+        background: what renders and photos are composited onto (a refinement's
+            ``RefineResult.background``); None = the renderer's current colour, photos
+            as loaded.
 
     Returns a dict with ``psnr``, ``ssim`` (unmasked) and ``psnr_masked``/``ssim_masked``
     (inside the masks, when the capture has masks), plus the per-view lists and renders.
     """
     renderer.set_mesh(mesh.positions, mesh.faces, mesh.attrs["color"])
+    if background is not None:
+        renderer.set_background(background.render_color)
     rows, renders = [], {}
-    for i in view_ids:
-        view = capture.views[int(i)]
-        img = renderer.render(int(i), channels=("rgb",), spp=spp, seed=20_000 + int(i))["rgb"]
+    for i in (int(i) for i in view_ids):
+        view = capture.views[i]
+        out = renderer.render(i, channels=("rgb", "alpha"), spp=spp, seed=20_000 + i)
+        img, photo = out["rgb"], view.image
+        if background is not None:
+            bg = background.image(i)
+            img = img if bg is None else composite(img, out["alpha"], bg)
+            photo = background.photo(view)
         img = np.clip(img, 0, 1)
-        renders[int(i)] = img
-        row = {"view": int(i), "psnr": psnr(img, view.image), "ssim": ssim(img, view.image)}
+        renders[i] = img
+        row = {"view": i, "psnr": psnr(img, photo), "ssim": ssim(img, photo)}
         if view.mask is not None:
-            row["psnr_masked"] = psnr(img, view.image, view.mask)
-            row["ssim_masked"] = ssim(img, view.image, view.mask)
+            row["psnr_masked"] = psnr(img, photo, view.mask)
+            row["ssim_masked"] = ssim(img, photo, view.mask)
         rows.append(row)
     out = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "view"}
     out["per_view"] = rows

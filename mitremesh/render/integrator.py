@@ -34,7 +34,7 @@ def integrator_class() -> type:
     return _CLASSES[variant]
 
 
-def _as_rgb(value, name: str) -> tuple[float, float, float]:
+def as_rgb(value, name: str) -> tuple[float, float, float]:
     """A float or 3-vector property as three floats."""
     try:
         if isinstance(value, (int, float)):
@@ -126,7 +126,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 v = getattr(self, name)
                 if v is not None and (int(v) != v or v < 0):
                     raise ValueError(f"vcolor_projective: {name!r} must be an integer >= 0")
-            self.background = _as_rgb(props.get("background", 0.0), "background")
+            self.background = as_rgb(props.get("background", 0.0), "background")
             aovs = [a.strip() for a in str(props.get("aovs", "")).split(",") if a.strip()]
             for a in aovs:
                 if a not in AOV_NAMES:

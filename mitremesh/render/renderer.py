@@ -101,6 +101,18 @@ class MeshRenderer:
         self._scene.update(positions, faces, colors, requires_grad=requires_grad)
         self._last.clear()
 
+    def set_background(self, rgb) -> None:
+        """Composite renders onto the colour ``rgb`` (3 floats) from now on.
+
+        Each distinct colour compiles its kernels once (it is a constant in them).
+        """
+        self.integrator.background = _integrator.as_rgb(rgb, "background")
+
+    @property
+    def background(self) -> tuple[float, float, float]:
+        """The colour renders are composited onto (RenderConfig.background at first)."""
+        return tuple(self.integrator.background)
+
     def set_colors(self, colors: np.ndarray) -> None:
         """Replace only the colours (no BVH rebuild)."""
         self._scene.update_colors(colors)
