@@ -13,6 +13,9 @@ Sections (each optional):
   colours from the photos; then the default refine. Chamfer, F-score (1 % of the diagonal)
   and masked held-out PSNR before and after; ``good_init_worst_cd_change`` (max over scenes
   of refined / initial − 1) and ``good_init_worst_psnr_gain_db`` (min over scenes).
+- ``background`` (band): the same scene on black (RGBA), white and ``noise`` backgrounds
+  (RGB photos + masks; the background detected by refine), and on white with the masks
+  removed: masked PSNR, boundary colour error and Chamfer against the black run.
 - ``speed``: N iterations on a ~100k-face initial mesh, 24 views at 256², time split and
   ``step_over_primal_casts`` = mean step time / (views per step x the time of a primal
   ``scene.ray_intersect`` of one view's interior rays, mean of the initial and refined
@@ -49,10 +52,11 @@ from mitremesh.render.renderer import MeshRenderer
 from mitremesh.scenegen import SceneConfig, make_scene
 
 
-def scene(name: str, root: Path, views: int, res: int) -> tuple:
-    out = root / f"{name}_{views}v_{res}px"
+def scene(name: str, root: Path, views: int, res: int, background="black") -> tuple:
+    tag = "" if background == "black" else f"_{background}"
+    out = root / f"{name}_{views}v_{res}px{tag}"
     if not (out / "scene.json").is_file():
-        make_scene(name, out, SceneConfig(views=views, resolution=res))
+        make_scene(name, out, SceneConfig(views=views, resolution=res, background=background))
     meta = json.loads((out / "scene.json").read_text())
     cap = load_capture(out)
     return cap, load_mesh(out / meta["init_mesh"]), load_mesh(out / meta["gt_mesh"])
@@ -306,6 +310,69 @@ def section_good_init(args, root) -> tuple[dict, str]:
     return res, table(rows, cols, title)
 
 
+def section_background(args, root) -> tuple[dict, str]:
+    from dataclasses import replace
+
+    from mitremesh.io.background import Background
+
+    rows = []
+    black_cap = scene("band", root, args.views, args.res)[0]
+    black = Background("constant", (0.0, 0.0, 0.0), "the black scene's photos")
+    for bg, masks in (("black", True), ("white", True), ("noise", True), ("white", False)):
+        cap, init, gt = scene("band", root, args.views, args.res, bg)
+        train = cap
+        if not masks:  # refine without masks; evaluate inside the true masks as the others
+            train = replace(cap, views=[replace(v, mask=None) for v in cap.views])
+        cfg = config.preset("synthetic")
+        cfg.iterations = args.iterations
+        renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
+        res = refine(train, init, cfg, progress=False, renderer=renderer)
+        r = evaluate(renderer, cap, res.initial, res.mesh.with_attrs(["color"]), gt, res.background)
+        r["boundary_l1"] = boundary_error(cap, r.pop("_renders"))
+        # the same meshes against the black scene's photos (same cameras and GT): what
+        # leaked into colours and geometry, free of the background's contrast
+        mb, rb = render_metrics(
+            renderer, black_cap, res.mesh.with_attrs(["color"]), cap.test_ids, 4, black
+        )
+        r["psnr_on_black"] = mb["psnr_masked"]
+        r["boundary_l1_on_black"] = boundary_error(black_cap, rb)
+        r["scene"] = f"band, {bg}" + ("" if masks else ", no masks")
+        r["background"] = res.stats["background"]
+        r["seconds"] = res.stats["seconds"]["total"]
+        rows.append(r)
+        print(
+            f"[background] {r['scene']}: {r['background']['mode']} "
+            f"{r['background']['color']}, CD {r['cd_init']:.4f} -> {r['cd_refined']:.4f}, "
+            f"PSNR {r['psnr_init']:.2f} -> {r['psnr_refined']:.2f}, "
+            f"boundary L1 {r['boundary_l1']:.4f}",
+            flush=True,
+        )
+    ref = rows[0]
+    for r in rows:
+        r["psnr_vs_black_db"] = r["psnr_refined"] - ref["psnr_refined"]
+        r["boundary_vs_black_%"] = 100 * (r["boundary_l1"] / ref["boundary_l1"] - 1)
+        r["on_black_psnr_vs_black_db"] = r["psnr_on_black"] - ref["psnr_on_black"]
+        r["on_black_boundary_vs_black_%"] = 100 * (
+            r["boundary_l1_on_black"] / ref["boundary_l1_on_black"] - 1
+        )
+    cols = [
+        "scene",
+        "cd_init",
+        "cd_refined",
+        "psnr_init",
+        "psnr_refined",
+        "psnr_vs_black_db",
+        "boundary_l1",
+        "boundary_vs_black_%",
+        "psnr_on_black",
+        "on_black_psnr_vs_black_db",
+        "boundary_l1_on_black",
+        "on_black_boundary_vs_black_%",
+        "seconds",
+    ]
+    return {"rows": rows}, table(rows, cols, "Backgrounds (band scene, masked PSNR)")
+
+
 #: Timed phases of the refine loop (refine's stats["seconds"]; "setup" precedes the loop;
 #: "density" includes the one refresh before the first step).
 STEP_PHASES = (
@@ -478,7 +545,7 @@ def main(argv=None) -> int:
         "--sections",
         nargs="+",
         default=["scenes", "ablation"],
-        choices=["scenes", "ablation", "good_init", "speed"],
+        choices=["scenes", "ablation", "good_init", "background", "speed"],
     )
     p.add_argument("--scenes", nargs="+", default=["band", "bumpy", "cup"])
     p.add_argument("--views", type=int, default=24)
@@ -509,6 +576,7 @@ def main(argv=None) -> int:
             "scenes": section_scenes,
             "ablation": section_ablation,
             "good_init": section_good_init,
+            "background": section_background,
             "speed": section_speed,
         }[sec]
         res, md = fn(args, args.root)
