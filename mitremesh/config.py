@@ -573,6 +573,8 @@ class EvalConfig:
             ``held_out`` list, else every 8th view, as 3DGS does).
         report_views: held-out views shown in the HTML report.
         error_max: mean absolute RGB error mapped to the top of the heat-map colour scale.
+        background: what renders are composited onto (``RefineConfig.background``);
+            with "auto" a refine stats.json's own background is used when one is given.
         chamfer: Chamfer settings (geometry against a GT mesh).
         dtu: DTU protocol settings (geometry against the official STL points).
     """
@@ -581,5 +583,6 @@ class EvalConfig:
     test_every: int = 0
     report_views: int = 4
     error_max: float = 0.25
+    background: str = "auto"
     chamfer: ChamferConfig = dataclasses.field(default_factory=ChamferConfig)
     dtu: DTUConfig = dataclasses.field(default_factory=DTUConfig)

@@ -47,6 +47,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--spp", type=int, help="samples per pixel of the renders (4)")
     g.add_argument("--test-every", type=int, help="every n-th view is held out (0 = capture's)")
     g.add_argument("--report-views", type=int, help="held-out views shown in the report (4)")
+    g.add_argument(
+        "--background",
+        help="auto | photo | black | white | R,G,B (default: the refine run's, else auto)",
+    )
     g.add_argument("--downscale", type=float, default=1.0, help="image downscale on load")
     c = p.add_argument_group("Chamfer (with --gt)")
     c.add_argument("--unit", help="scene | m | cm | mm | um | diag (default scene)")
@@ -69,6 +73,11 @@ def build_config(args):
             setattr(cfg, field, getattr(args, flag))
     if args.report_views is not None:
         cfg.report_views = args.report_views
+    if args.background is not None:
+        from ..io.background import parse_background
+
+        parse_background(args.background)  # InputError (exit 2) names what is expected
+        cfg.background = args.background
     for flag in ("unit", "scale", "cap", "samples"):
         if getattr(args, flag) is not None:
             setattr(cfg.chamfer, flag, getattr(args, flag))

@@ -21,7 +21,7 @@ from ..atomic import write_json_atomic
 from ..config import EvalConfig, RenderConfig, to_dict
 from ..mesh import Mesh
 from ..optimize.refine import prepare_initial
-from ..optimize.report import render_metrics
+from ..optimize.report import capture_background, render_metrics
 from ..render.renderer import MeshRenderer
 from . import report
 from .dtc import chamfer_scaled
@@ -97,12 +97,16 @@ def evaluate_mesh(
         meshes["initial"] = _colored(capture, initial, renderer, train)
 
     gt_depth = load_gt_depth(capture)  # DTC: per-view GT z, {} for other captures
+    spec = _background_spec(cfg, stats)
+    first = meshes.get("initial", meshes["evaluated"])
+    bg = capture_background(capture, spec, renderer, first, train, cfg.spp)
     result: dict = {"test_views": test, "views": len(capture.views), "render": {}}
+    result["background"] = bg.summary()
     result["geometry"] = {}
     renders: dict[str, dict[int, np.ndarray]] = {}
     for key, m in meshes.items():
         result[key] = {"vertices": m.V, "faces": m.F}
-        metrics, renders[key] = render_metrics(renderer, capture, m, test, spp=cfg.spp)
+        metrics, renders[key] = render_metrics(renderer, capture, m, test, cfg.spp, bg)
         for row in metrics["per_view"]:
             row["name"] = capture.views[row["view"]].name
         result["render"][key] = metrics
@@ -132,6 +136,14 @@ def evaluate_mesh(
         report.write_html(out / REPORT, page)
     log.info("wrote %s (%.1f s)", out / METRICS, result["seconds"])
     return result
+
+
+def _background_spec(cfg: EvalConfig, stats: dict | None):
+    """cfg's background when set, else the refine run's (its stats.json), else auto."""
+    bg = (stats or {}).get("background")
+    if not bg or cfg.background != "auto":
+        return cfg.background
+    return "photo" if bg["mode"] == "photo" else ",".join(str(c) for c in bg["color"])
 
 
 def _dtu(capture, mesh: Mesh, ref: DTUReference, cfg: EvalConfig) -> dict:

@@ -154,9 +154,11 @@ def read_rgba(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Read a colour image and its alpha channel, premultiplied.
 
-    Alpha is taken as *straight* (unassociated), as PNG defines it and as NeRF-synthetic
-    renders store it: the photo over a background ``B`` is ``α·RGB + (1-α)·B``. The colour
-    returned is ``α·RGB`` (the photo over black), which area-averages correctly and which
+    Alpha in PNG/JPG/TIFF/BMP files is taken as *straight* (unassociated), as PNG defines
+    it and as NeRF-synthetic renders store it: the photo over a background ``B`` is
+    ``α·RGB + (1-α)·B``; EXR colours are premultiplied already (OpenEXR's convention) and
+    are kept as stored. The colour returned is premultiplied, ``α·RGB`` (the photo over
+    black), which area-averages correctly and which
     :func:`mitremesh.io.background.composite` puts onto any other background.
 
     Args:
@@ -176,7 +178,9 @@ def read_rgba(
     alpha = None
     if img.shape[2] in (2, 4):
         alpha = np.clip(img[..., -1], 0.0, 1.0)
-        img = img[..., :-1] * alpha[..., None]
+        img = img[..., :-1]
+        if Path(path).suffix.lower() != ".exr":  # EXR stores premultiplied colour
+            img = img * alpha[..., None]
     if img.shape[2] == 1:
         img = np.repeat(img, 3, axis=2)
     if downscale != 1:

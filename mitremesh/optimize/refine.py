@@ -18,7 +18,7 @@ from tqdm import tqdm
 from .. import backend
 from ..config import RefineConfig
 from ..geometry import bbox_diagonal, mean_edge_length
-from ..io.background import Background, composite, parse_background, resolve_background
+from ..io.background import Background, composite
 from ..mesh import Mesh
 from ..remesh import remesh
 from ..render.renderer import MeshRenderer
@@ -27,6 +27,7 @@ from .interrupt import DeferInterrupt
 from .losses import masked_l1, rgb_loss
 from .optimizer import AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
+from .report import capture_background
 from .smoothing import LaplacianSmoother
 from .views import (
     density_maps,
@@ -192,7 +193,9 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     with timer("setup"):
         initial = prepare_initial(capture, mesh, renderer, train_ids)
         seen, cover = view_coverage(renderer, capture, train_ids, initial)
-        background = run_background(capture, cfg, renderer, initial)
+        background = capture_background(
+            capture, cfg.background, renderer, initial, train_ids, cfg.render.spp
+        )
         diag = bbox_diagonal(initial.positions)
         lo_lim, hi_lim = (float(x) * diag for x in cfg.edge_limits)
         if cfg.min_edge_pixels > 0:
@@ -424,29 +427,6 @@ def _finish(run: _Run) -> RefineResult:
     stats["background"] = run.background.summary()
     _checkpoint(run)
     return RefineResult(mesh=state, initial=run.initial, stats=stats, background=run.background)
-
-
-def run_background(capture, cfg: RefineConfig, renderer: MeshRenderer, initial: Mesh):
-    """The capture's :class:`Background` for ``cfg.background``, set on ``renderer``.
-
-    Views without masks are told from their background by the initial mesh's coverage
-    (rendered alpha > 0.5) when the background has to be detected.
-    """
-    masks = None
-    views = capture.views
-    if isinstance(parse_background(cfg.background), str) and any(v.mask is None for v in views):
-        renderer.set_mesh(
-            initial.positions, initial.faces, initial.attrs["color"], requires_grad=False
-        )
-        masks = {
-            i: renderer.render(i, channels=("alpha",), seed=10_000 + i)["alpha"] > 0.5
-            for i in range(len(views))
-            if views[i].mask is None
-        }
-    bg = resolve_background(capture, cfg.background, capture.train_ids, masks)
-    renderer.set_background(bg.render_color)
-    log.info("background %s %s: %s", bg.mode, ", ".join(f"{c:.3f}" for c in bg.color), bg.source)
-    return bg
 
 
 def pixel_footprint(mesh: Mesh, cams) -> float:

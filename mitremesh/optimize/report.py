@@ -3,15 +3,48 @@
 from __future__ import annotations
 
 import io
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from ..atomic import write_bytes_atomic
-from ..io.background import Background, composite
+from ..io.background import Background, composite, parse_background, resolve_background
 from ..mesh import Mesh
 from ..metrics import psnr, ssim
 from ..render.renderer import MeshRenderer
+
+log = logging.getLogger(__name__)
+
+
+def capture_background(
+    capture, spec, renderer: MeshRenderer, mesh: Mesh, view_ids, spp: int = 2
+) -> Background:
+    """The capture's :class:`Background` for ``spec`` (see ``RefineConfig.background``),
+    also set as ``renderer``'s own background.
+
+    Views without masks are told from their background by ``mesh``'s coverage (rendered
+    alpha > 0.5) when the background has to be detected.
+
+    Args:
+        capture: the Capture. spec: auto, photo, black, white or R,G,B.
+        mesh: a mesh with a ``color`` column (the initial mesh).
+        view_ids: the views whose photos are used for detection (training views).
+    """
+    masks = None
+    views = capture.views
+    if isinstance(parse_background(spec), str) and any(v.mask is None for v in views):
+        renderer.set_mesh(mesh.positions, mesh.faces, mesh.attrs["color"], requires_grad=False)
+        masks = {
+            i: renderer.render(i, channels=("alpha",), spp=spp, seed=10_000 + i)["alpha"] > 0.5
+            for i in range(len(views))
+            if views[i].mask is None
+        }
+    bg = resolve_background(capture, spec, view_ids, masks)
+    renderer.set_background(bg.render_color)
+    rgb = ", ".join(f"{c:.3f}" for c in bg.color)
+    log.info("background %s (%s): %s", bg.mode, rgb, bg.source)
+    return bg
 
 
 def render_metrics(
