@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from mitremesh.config import EvalConfig
 from mitremesh.errors import InputError
 from mitremesh.io.background import (
     Background,
@@ -243,6 +244,27 @@ def test_refine_detects_white_and_logs_it_in_stats(white_band, tmp_path):
     assert stats["background"]["color"] == pytest.approx([1, 1, 1], abs=0.01)
     assert "outside the masks" in stats["background"]["source"]
     assert summary["psnr_masked_init"] > 15  # compared on white, not on black
+    # eval reads the run's background from its stats, or takes --background
+    from mitremesh.evaluate.harness import evaluate_mesh
+    from mitremesh.io.meshes import load_mesh
+
+    refined = load_mesh(tmp_path / "refined.ply")
+    m = evaluate_mesh(cap, refined, tmp_path / "eval", stats=stats, write_report=False)
+    assert m["background"]["color"] == pytest.approx([1, 1, 1], abs=0.01)
+    m_black = evaluate_mesh(
+        cap, refined, tmp_path / "eval_b", EvalConfig(background="black"), write_report=False
+    )
+    assert m_black["background"]["color"] == [0, 0, 0]
+    on_white, on_black = (x["render"]["evaluated"]["psnr"] for x in (m, m_black))
+    assert on_white > on_black + 5  # renders on black against photos on white
+
+
+def test_cli_rejects_a_bad_background(tmp_path, capsys):
+    from mitremesh.cli import main
+
+    argv = ["refine", "--capture", str(tmp_path), "--mesh", "m.ply", "--out", str(tmp_path)]
+    assert main(argv + ["--background", "0.5,0.5"]) == 2
+    assert "background: expected" in capsys.readouterr().err
 
 
 @pytest.mark.slow
