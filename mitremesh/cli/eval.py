@@ -74,10 +74,10 @@ def build_config(args):
     if args.report_views is not None:
         cfg.report_views = args.report_views
     if args.background is not None:
-        from ..io.background import parse_background
-
-        parse_background(args.background)  # InputError (exit 2) names what is expected
         cfg.background = args.background
+    from ..io.background import parse_background
+
+    parse_background(cfg.background)  # flag or TOML: InputError (exit 2) says what is expected
     for flag in ("unit", "scale", "cap", "samples"):
         if getattr(args, flag) is not None:
             setattr(cfg.chamfer, flag, getattr(args, flag))

@@ -75,6 +75,9 @@ def build_config(args):
         ("no_remesh", "remesh_every", 0),
         ("no_flips", "remesh.flip_every", 0),
     ])  # fmt: skip
+    from ..io.background import parse_background
+
+    parse_background(cfg.background)  # flag or TOML: InputError (exit 2) says what is expected
     return dataclasses.replace(cfg)
 
 
