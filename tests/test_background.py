@@ -58,7 +58,8 @@ def test_fill_background_keeps_outside_and_fills_inside():
     far = ~_disk(r=15)
     np.testing.assert_array_equal(b[far], img[far])
     assert b[mask][:, 1].max() <= 0.5 + 1e-6  # the object green (1.0) is not in B
-    assert 0.3 < b[16, 16, 0] < 0.7  # the ramp continues through the hole
+    assert 0.3 < b[16, 16, 0] < 0.7  # deep inside: the median colour
+    assert abs(b[16, 8, 0] - img[16, 5, 0]) < 0.1  # near the edge: the local background
 
 
 class _Cap:

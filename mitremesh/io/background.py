@@ -9,9 +9,9 @@ are compared with the photos as ``alpha·render + (1 - alpha)·B`` (DESIGN §4 B
   dilated by :data:`DILATE` pixels. When those pixels spread too far from their median
   (the 90th percentile of the per-pixel largest channel deviation exceeds
   :data:`SPREAD_TOL`) the background is not constant and ``auto`` picks ``photo``.
-- ``photo``: per view, the photo itself outside the dilated mask and, inside it, the
-  surrounding background smeared in by normalized convolution (where no background pixel
-  is near, the median colour). Uncovered pixels then match the photo exactly and carry no
+- ``photo``: per view, the photo itself outside the mask dilated by :data:`FILL_DILATE`
+  pixel and, inside it, the surrounding background smeared in by normalized convolution
+  (σ :data:`FILL_SIGMA` px; where no background pixel is near, the median colour). Uncovered pixels then match the photo exactly and carry no
   colour gradient; the mask term alone moves the silhouette outwards, while rendered
   coverage over the background is still penalised by the colour difference.
 
@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 
 #: Pixels by which masks are dilated before background pixels are taken from a photo.
 DILATE = 3
+#: Dilation (px) of the mask inside which a ``photo`` background is filled in, and the
+#: Gaussian σ (px) of that fill: only pixels touching the mask hold object colour.
+FILL_DILATE = 1
+FILL_SIGMA = 3.0
 #: Largest 90th-percentile channel deviation from the median of a constant background.
 SPREAD_TOL = 0.06
 #: Names accepted by :func:`parse_background` besides ``R,G,B``.
@@ -155,12 +159,12 @@ def detect_background(images, masks, dilate: int = DILATE, seed: int = 0):
     return color.astype(np.float32), spread, n
 
 
-def fill_background(image: np.ndarray, mask: np.ndarray, color, dilate: int = DILATE):
+def fill_background(
+    image: np.ndarray, mask: np.ndarray, color, dilate: int = FILL_DILATE, sigma=FILL_SIGMA
+):
     """(H, W, 3) per-pixel background: the photo outside the dilated ``mask``; inside, the
     normalized convolution of the surrounding background (``color`` where none is near)."""
     out = outside_masks([mask], dilate)[0]
-    h, w = mask.shape
-    sigma = max(2.0, 0.05 * max(h, w))
     wgt = cv2.GaussianBlur(out.astype(np.float32), (0, 0), sigma)
     acc = cv2.GaussianBlur(image * out[..., None].astype(np.float32), (0, 0), sigma)
     near = wgt > 1e-3
