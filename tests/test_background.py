@@ -218,8 +218,8 @@ def test_per_pixel_background_gradient_matches_fd(sphere_scene):
 
 @pytest.fixture(scope="module")
 def white_band(tmp_path_factory, mi):
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
+    from mitremesh.pipeline import load_capture
     from mitremesh.scenegen import SceneConfig, make_scene
 
     out = tmp_path_factory.mktemp("band_white")

@@ -287,7 +287,7 @@ def test_cli_make_scene_with_background(tmp_path, capsys):
 
 def test_cli_make_scene_noise_background_loads_with_masks(tmp_path):
     from mitremesh.cli import main
-    from mitremesh.io.capture import load_capture
+    from mitremesh.pipeline import load_capture
 
     argv = ["make-scene", "band", str(tmp_path), "--views", "2", "--res", "32"]
     assert main(argv + ["--gt-faces", "2000", "--spp", "4", "--background", "noise"]) == 0
