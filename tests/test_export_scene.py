@@ -42,7 +42,8 @@ def test_export_then_load_gives_the_capture_back(scene, tmp_path, capsys):
     assert (a.train_ids, a.test_ids) == (b.train_ids, b.test_ids) == (a.train_ids, [0, 8])
     for va, vb in zip(a.views, b.views):
         assert vb.name == va.name  # the sensor id, i.e. the image file stem
-        np.testing.assert_array_equal(vb.image, va.image)
+        # RGBA photos load premultiplied (off the 8-bit grid) and are written as 16-bit PNG
+        np.testing.assert_allclose(vb.image, va.image, atol=1 / 65535)
         np.testing.assert_array_equal(vb.mask, va.mask)
         np.testing.assert_allclose(vb.camera.c2w, va.camera.c2w, atol=1e-6)
         assert vb.camera.fx == pytest.approx(va.camera.fx, rel=1e-6)

@@ -34,7 +34,7 @@ colours are read as Mitsuba renders them: ``vertex_color`` times the scale of th
 ``mesh_attribute`` reflectance; without such a scale, values above 1 are divided by 255.
 
 **Writing** (:func:`export_capture_scene`, ``mitremesh export-scene``): one sensor per view
-(id = the view's name, made XML-safe and unique), its photo as ``images/<id>.png`` (alpha
+(id = the view's name, made XML-safe and unique), its photo as ``images/<id>.png`` (mask in ``masks/<id>.png``; was alpha
 = mask), the mesh PLY with a ``diffuse`` BSDF whose reflectance is the ``vertex_color``
 ``mesh_attribute`` (scaled by 1/255 for uchar colours), and the ``vcolor_projective``
 integrator: ``refine --scene`` on the file sees the capture's cameras, photos, masks,
@@ -60,7 +60,7 @@ from ..errors import FormatError, InputError
 from ..io import capture as capmod
 from ..io.camera import Camera
 from ..io.cameras import check_rigid
-from ..io.images import IMAGE_SUFFIXES, write_image
+from ..io.images import IMAGE_SUFFIXES, write_image, write_mask
 from ..io.meshes import save_mesh
 from ..mesh import Mesh, validate
 from .sensors import sensor_to_world
@@ -389,7 +389,7 @@ def vcolor_scene_xml(
 """
     return f"""<?xml version="1.0" encoding="utf-8"?>
 <!-- Written by mitremesh export-scene: a vertex-coloured mesh and its calibrated photos.
-     Photos: images/<sensor id>.png (alpha = mask). Refine with:
+     Photos: images/<sensor id>.png, masks: masks/<sensor id>.png. Refine with:
          mitremesh refine --scene {name} --out OUT
      Render in Python after mitremesh.backend.ensure() (registers vcolor_projective):
          mi.render(mi.load_file("{name}"), sensor=0) -->
@@ -414,15 +414,16 @@ def _photo_bits(image: np.ndarray) -> tuple[str, int]:
 
 
 def write_photos(folder: Path, views: Sequence, ids: Sequence[str]) -> list[Path]:
-    """``folder/<id>.png|.exr`` per view: its image as loaded, alpha = its mask."""
+    """``folder/<id>.png|.exr`` per view: its image as loaded (RGB; an RGBA photo over
+    black, as loaded), and its mask as ``<folder>/../masks/<id>.png``. Masks are not put
+    into alpha: alpha is read as straight coverage, which would erase the background."""
     written = []
     for view, ident in zip(views, ids):
-        img = view.image
         if view.mask is not None:
-            img = np.concatenate([img, view.mask[..., None].astype(np.float32)], axis=2)
+            write_mask(folder.parent / "masks" / f"{ident}.png", view.mask)
         suffix, bits = _photo_bits(view.image)
         path = folder / f"{ident}{suffix}"
-        write_image(path, img, bits=bits if suffix == ".png" else 8)
+        write_image(path, view.image, bits=bits if suffix == ".png" else 8)
         written.append(path)
     return written
 
