@@ -170,6 +170,8 @@ class RenderConfig:
         spp_silhouette: samples of the projective silhouette pass per pixel of projected
             silhouette length (the MeshRenderer's count; rounded up to a power of two, at
             least 256 per view); 0 = no visibility gradients, interior terms only.
+        silhouette_sampling: "stratified" (samples spread evenly along the silhouette;
+            lower variance at the same cost) or "independent".
         background: RGB returned where no surface is hit.
         capacity_growth: vertex/face buffers are padded to the next power of this factor so
             that size changes do not recompile kernels; 1.0 disables padding (exact sizes).
@@ -179,6 +181,7 @@ class RenderConfig:
     variant: str | None = None
     spp: int = 2
     spp_silhouette: int = 1
+    silhouette_sampling: str = "stratified"
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     capacity_growth: float = 1.25
     normal_space: Literal["world", "camera"] = "world"

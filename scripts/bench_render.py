@@ -18,6 +18,13 @@ update) for 10k / 100k / 500k faces x 256^2 / 512^2 x 1 / 4 spp, and at 100k fac
 
 Usage: python scripts/bench_render.py [--quick] [--json PATH] [--capacity-growth G]
 (--quick: only the 100k / 256^2 point, steady state at 10k faces; under a minute).
+
+--quality (issue 12, only this section): cosine of ours' and direct_projective's position
+and colour gradients to a 64-spp direct_projective reference (sppi = 0, rendered with
+spp = 0) at equal wall time: ours averaged over the calls that fit in one direct_projective
+call at sppc = sppp = 1; one view, an L1 loss against a render of the unperturbed mesh
+(its image gradient frozen, so both integrators differentiate the same loss); rows
+100k / 256^2 (top-level keys), 10k / 256^2, 100k / 512^2.
 """
 
 from __future__ import annotations
@@ -182,7 +189,11 @@ def direct_projective_setup(r: MeshRenderer, v, f, c):
     props["emitter"] = mi.load_dict(
         {"type": "area", "radiance": {"type": "mesh_attribute", "name": "vertex_color"}}
     )
-    mesh = mi.Mesh("mesh", len(v), len(f), props, has_vertex_normals=True)
+    # Face normals: the area emitter is one-sided in the *shading* frame, so smooth vertex
+    # normals would darken grazing pixels near the silhouette (a discontinuity that no
+    # sampler differentiates; measured: 2 % lower silhouette gradient than finite
+    # differences and ours). Our integrator is unlit and two-sided.
+    mesh = mi.Mesh("mesh", len(v), len(f), props, has_vertex_normals=False)
     mesh.add_attribute("vertex_color", 3, c.astype(np.float32).ravel().tolist())
     p = mi.traverse(mesh)
     p["vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
@@ -422,6 +433,177 @@ def steady_state(
     }
 
 
+# ------------------------------------------------------------------ --quality (issue 12)
+#: (faces, resolution) of the --quality rows; the first is the headline row.
+QUALITY_POINTS = ((100_000, 256), (10_000, 256), (100_000, 512))
+#: Reference: QUALITY_REF_CALLS direct_projective calls at QUALITY_REF_SPP (sppc = sppp)
+#: each, averaged (64 spp in all; several calls keep the memory of one call small).
+QUALITY_REF_SPP, QUALITY_REF_CALLS = 16, 4
+QUALITY_TRIALS = 3
+
+
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    """Cosine of two gradient arrays (flattened)."""
+    return float((a * b).sum() / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-30))
+
+
+def quality_scene(n_faces: int):
+    """(GT mesh, current mesh): the current one is the GT with a low-frequency radial
+    displacement (about 2 % of the radius) and shifted colours."""
+    v, f, c = bumpy_sphere(n_faces)
+    x, y, z = v.T
+    bump = 1.0 + 0.02 * np.sin(3 * x + 1) * np.cos(2 * y - 0.5) + 0.01 * np.sin(4 * z)
+    c_cur = np.clip(0.8 * c + 0.1 * np.sin(3 * v[:, [1, 2, 0]]) + 0.1, 0.0, 1.0)
+    return (v, f, c), (v * bump[:, None], f, c_cur)
+
+
+def quality_weights(r: MeshRenderer, gt, cur, spp: int = 64) -> np.ndarray:
+    """(H, W, 3) image gradient of an L1 loss, sign(I - T), frozen at a 64-spp render of
+    the current mesh I and of the GT T (view 0), so both integrators get the same loss."""
+    r.set_mesh(*gt, requires_grad=False)
+    target = r.render(0, channels=("rgb",), spp=spp, seed=11)["rgb"]
+    r.set_mesh(*cur)
+    img = r.render(0, channels=("rgb",), spp=spp, seed=12)["rgb"]
+    diff = img - target
+    return np.where(np.abs(diff) > 1e-4, np.sign(diff), 0.0).astype(np.float32)
+
+
+def ours_call(r: MeshRenderer, w: np.ndarray, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """One forward+backward of ours on view 0 (rgb only); (seconds, dV, dC)."""
+    t0 = time.perf_counter()
+    r.render(0, channels=("rgb",), seed=seed)
+    r.backward(0, {"rgb": w}, seed=seed)
+    gv, gc = r.gradients()
+    return time.perf_counter() - t0, gv.astype(np.float64), gc.astype(np.float64)
+
+
+def dp_reference(r: MeshRenderer, cur, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """direct_projective gradient at QUALITY_REF_SPP x QUALITY_REF_CALLS spp, sppi = 0."""
+    dp = direct_projective_setup(r, *cur)
+    integ = direct_projective_integrator(r.mi, QUALITY_REF_SPP)
+    gv, gc = 0.0, 0.0
+    for k in range(QUALITY_REF_CALLS):
+        _, hv, hc = direct_projective_grads(r, dp, integ, 0, w, 1000 + k)
+        gv, gc = gv + hv, gc + hc
+    return gv / QUALITY_REF_CALLS, gc / QUALITY_REF_CALLS
+
+
+def quality_point(n_faces: int, res: int, cfg: RenderConfig) -> dict:
+    """Cosines to the reference, one call and equal time, ours (``cfg``) vs
+    direct_projective (sppc = sppp = 1, sppi = 0, rendered with spp = 0)."""
+    gt, cur = quality_scene(n_faces)
+    cams = orbit_cameras(1, 2.2, res, res, fov_deg=35.0)
+    r = MeshRenderer(cams, cfg)
+    w = quality_weights(r, gt, cur)
+    ref_v, ref_c = dp_reference(r, cur, w)
+    dp = direct_projective_setup(r, *cur)
+    integ = direct_projective_integrator(r.mi, 1)
+    direct_projective_grads(r, dp, integ, 0, w, 0)  # warm-up: compiles
+    ours_call(r, w, 0)
+    t_dp, t_ours = [], []
+    for i in range(3):  # interleaved, so that both see the same machine load
+        t_dp.append(direct_projective_grads(r, dp, integ, 0, w, 1 + i)[0])
+        t_ours += [ours_call(r, w, 1 + 3 * i + k)[0] for k in range(3)]
+    t_dp_s, t_ours_s = float(np.median(t_dp)), float(np.median(t_ours))
+    n_calls = max(1, int(t_dp_s // t_ours_s))
+    rows = {k: [] for k in ("pos_dp", "col_dp", "pos_ours", "col_ours", "pos_1", "col_1")}
+    for trial in range(QUALITY_TRIALS):
+        _, hv, hc = direct_projective_grads(r, dp, integ, 0, w, 100 + trial)
+        rows["pos_dp"].append(cosine(hv, ref_v))
+        rows["col_dp"].append(cosine(hc, ref_c))
+        calls = [ours_call(r, w, 100 + trial * n_calls + k) for k in range(n_calls)]
+        rows["pos_1"].append(cosine(calls[0][1], ref_v))
+        rows["col_1"].append(cosine(calls[0][2], ref_c))
+        rows["pos_ours"].append(cosine(sum(c[1] for c in calls), ref_v))
+        rows["col_ours"].append(cosine(sum(c[2] for c in calls), ref_c))
+    mean = {k: float(np.mean(x)) for k, x in rows.items()}
+    return {
+        "faces": int(len(cur[1])),
+        "resolution": res,
+        "ours_samples": {
+            "spp": cfg.spp,
+            "spp_silhouette_per_px_length": cfg.spp_silhouette,
+            "silhouette_sampling": cfg.silhouette_sampling,
+        },
+        "dp_samples": {"sppc": 1, "sppp": 1, "sppi": 0},
+        "reference": {
+            "integrator": "direct_projective",
+            "sppc": QUALITY_REF_SPP * QUALITY_REF_CALLS,
+            "sppp": QUALITY_REF_SPP * QUALITY_REF_CALLS,
+            "sppi": 0,
+            "calls": QUALITY_REF_CALLS,
+        },
+        "ours_call_s": t_ours_s,
+        "dp_call_s": t_dp_s,
+        "ours_calls_equal_time": n_calls,
+        "trials": QUALITY_TRIALS,
+        "pos_cos_one_call_ours": mean["pos_1"],
+        "col_cos_one_call_ours": mean["col_1"],
+        "pos_cos_equal_time_ours": mean["pos_ours"],
+        "pos_cos_equal_time_dp": mean["pos_dp"],
+        "col_cos_equal_time_ours": mean["col_ours"],
+        "col_cos_equal_time_dp": mean["col_dp"],
+    }
+
+
+def quality_section(cfg: RenderConfig, points=QUALITY_POINTS) -> dict:
+    """--quality: gradient cosines at equal wall time; the first point's keys go top level."""
+    out: dict = {"quality": []}
+    for n_faces, res in points:
+        pt = quality_point(n_faces, res, cfg)
+        out["quality"].append(pt)
+        print(
+            f"quality {pt['faces']:>6} faces {res}^2: ours {pt['ours_call_s'] * 1e3:.0f} ms x "
+            f"{pt['ours_calls_equal_time']} vs dp {pt['dp_call_s'] * 1e3:.0f} ms; pos cos "
+            f"{pt['pos_cos_equal_time_ours']:.4f} vs {pt['pos_cos_equal_time_dp']:.4f} "
+            f"(one call {pt['pos_cos_one_call_ours']:.4f}); col cos "
+            f"{pt['col_cos_equal_time_ours']:.4f} vs {pt['col_cos_equal_time_dp']:.4f}",
+            flush=True,
+        )
+    for k in (
+        "pos_cos_equal_time_ours",
+        "pos_cos_equal_time_dp",
+        "col_cos_equal_time_ours",
+        "col_cos_equal_time_dp",
+    ):
+        out[k] = out["quality"][0][k]
+    return out
+
+
+def add_quality_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--quality", action="store_true", help="only the gradient-quality section (issue 12)"
+    )
+    d = RenderConfig()
+    ap.add_argument(
+        "--spp-silhouette",
+        type=int,
+        default=d.spp_silhouette,
+        help=f"--quality: ours' RenderConfig.spp_silhouette ({d.spp_silhouette})",
+    )
+    ap.add_argument("--spp", type=int, default=d.spp, help=f"--quality: ours' spp ({d.spp})")
+    ap.add_argument(
+        "--silhouette-sampling",
+        default=d.silhouette_sampling,
+        help=f"--quality: ours' RenderConfig.silhouette_sampling ({d.silhouette_sampling})",
+    )
+
+
+def run_quality(args) -> int:
+    t0 = time.perf_counter()
+    cfg = RenderConfig(
+        spp=args.spp,
+        spp_silhouette=args.spp_silhouette,
+        silhouette_sampling=args.silhouette_sampling,
+    )
+    res = quality_section(cfg)
+    res["wall_s"] = time.perf_counter() - t0
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="only the 100k / 256^2 point")
@@ -434,7 +616,10 @@ def main(argv=None) -> int:
         help="bucket growth of the steady-state run; 1.0 disables padding (shows the count fail)",
     )
     ap.add_argument("--point", metavar="F,RES,SPP", help=argparse.SUPPRESS)  # child process
+    add_quality_args(ap)
     args = ap.parse_args(argv)
+    if args.quality:
+        return run_quality(args)
     if args.point:
         nf, rs, sp = (int(x) for x in args.point.split(","))
         print(json.dumps(bench_point(nf, rs, sp, args.iters)))

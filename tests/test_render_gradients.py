@@ -142,3 +142,29 @@ def test_open_quad_boundary_translation_matches_analytic():
             r.backward(0, {"alpha": ramp}, seed=seed)
             vals.append(r.gradients()[0][:, axis].sum())
         assert abs(np.mean(vals) - ref) < 0.03 * ref, (axis, np.mean(vals), ref)
+
+
+def test_stratified_silhouette_unbiased_and_less_noisy(scene):
+    """At a low silhouette budget (4 samples per pixel of outline) both silhouette
+    samplers match FD of the image-plane translation, and stratification (the default)
+    has well under half the per-call spread of independent draws."""
+    v, f, c = scene
+    name, direction, channels, h, rtol = CASES[0]
+    dv = direction(v)
+    w = {k: weights(RES)[k] for k in channels}
+    fd = None
+    spread = {}
+    for sampling in ("stratified", "independent"):
+        cfg = RenderConfig(spp=8, spp_silhouette=4, silhouette_sampling=sampling)
+        r = MeshRenderer([camera(RES)], cfg)
+        if fd is None:
+            fd = finite_difference(r, v, f, c, dv, np.zeros_like(c), h, w, 2048, (0, 1, 2))
+        ad, err = gradient(r, v, f, c, dv, np.zeros_like(c), w, n_seeds=24)
+        assert abs(ad - fd) <= max(rtol * abs(fd), 3 * err), f"{sampling}: {ad} +- {err} vs {fd}"
+        spread[sampling] = err
+    assert spread["stratified"] < 0.5 * spread["independent"], spread
+
+
+def test_silhouette_sampling_is_validated():
+    with pytest.raises(ValueError, match="silhouette_sampling"):
+        MeshRenderer([camera(RES)], RenderConfig(silhouette_sampling="sobol"))

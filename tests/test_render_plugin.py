@@ -134,6 +134,8 @@ def test_property_validation(mi):
         mi.load_dict({"type": "vcolor_projective", "aovs": "depth,albedo"})
     with pytest.raises(Exception, match="normal_space"):
         mi.load_dict({"type": "vcolor_projective", "normal_space": "screen"})
+    with pytest.raises(Exception, match="silhouette_sampling"):
+        mi.load_dict({"type": "vcolor_projective", "silhouette_sampling": "sobol"})
     with pytest.raises(Exception, match="background"):
         mi.load_dict({"type": "vcolor_projective", "background": "red"})
     assert "pluginparameters" in integrator_class().__doc__

@@ -17,6 +17,8 @@ CHANNELS = ("r", "g", "b", "alpha", "depth", "nx", "ny", "nz")
 NUM_CHANNELS = len(CHANNELS)
 AOV_NAMES = {"depth": ["depth.T"], "normal": ["normal.X", "normal.Y", "normal.Z"]}
 AOV_CHANNELS = {"depth": [4], "normal": [5, 6, 7]}
+#: Values of the ``silhouette_sampling`` property (see ``silhouette``).
+SILHOUETTE_SAMPLING = ("stratified", "independent")
 
 # Seed offset of the silhouette pass so that it decorrelates from the interior pass.
 _SILHOUETTE_SEED = 0x6A09E667
@@ -79,6 +81,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
            - Samples per pixel of the primary silhouette pass that produces the
              visibility derivatives with respect to vertex positions; 0 disables it
              (interior derivatives only). (Default: same as the interior pass)
+         * - silhouette_sampling
+           - |string|
+           - ``stratified``: the silhouette samples are spread evenly along the
+             concatenated silhouette (one jittered sample per equal share of its
+             subtended angle; much lower variance); ``independent``: independent draws.
+             (Default: "stratified")
          * - background
            - |float| or |rgb|
            - Colour returned where the camera ray hits nothing. (Default: 0)
@@ -135,6 +143,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
                         f"expected a comma-separated subset of {sorted(AOV_NAMES)}"
                     )
             self.aovs = aovs
+            self.silhouette_sampling = str(props.get("silhouette_sampling", "stratified"))
+            if self.silhouette_sampling not in SILHOUETTE_SAMPLING:
+                raise ValueError(
+                    "vcolor_projective: property 'silhouette_sampling' must be one of "
+                    f"{SILHOUETTE_SAMPLING}, got {self.silhouette_sampling!r}"
+                )
             self.normal_space = str(props.get("normal_space", "world"))
             if self.normal_space not in ("world", "camera"):
                 raise ValueError(
@@ -148,6 +162,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
         def to_string(self):
             return (
                 f"VColorProjectiveIntegrator[sppc={self.sppc}, sppp={self.sppp}, "
+                f"silhouette_sampling={self.silhouette_sampling}, "
                 f"background={self.background}, aovs={self.aovs}]"
             )
 
@@ -240,7 +255,14 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 velocity of the silhouette point, ``valid`` the usable samples.
             """
             points = silhouette.sample_points(
-                scene, sensor, seed ^ _SILHOUETTE_SEED, spp, density, px_per_rad, edges
+                scene,
+                sensor,
+                seed ^ _SILHOUETTE_SEED,
+                spp,
+                density,
+                px_per_rad,
+                edges,
+                stratified=self.silhouette_sampling == "stratified",
             )
             if points is None:
                 return None

@@ -40,8 +40,8 @@ class MeshRenderer:
 
     Args:
         cameras: the views (index = ``view`` argument of the methods).
-        cfg: RenderConfig (spp, spp_silhouette, background, capacity_growth, variant,
-            normal_space).
+        cfg: RenderConfig (spp, spp_silhouette, silhouette_sampling, background,
+            capacity_growth, variant, normal_space).
     """
 
     def __init__(self, cameras: list[Camera], cfg: RenderConfig | None = None):
@@ -55,6 +55,11 @@ class MeshRenderer:
             raise ValueError("RenderConfig: spp must be >= 1 and spp_silhouette >= 0")
         if cfg.normal_space not in ("world", "camera"):
             raise ValueError("RenderConfig.normal_space: expected 'world' or 'camera'")
+        if cfg.silhouette_sampling not in _integrator.SILHOUETTE_SAMPLING:
+            raise ValueError(
+                f"RenderConfig.silhouette_sampling: expected one of "
+                f"{_integrator.SILHOUETTE_SAMPLING}, got {cfg.silhouette_sampling!r}"
+            )
         self.cfg = cfg
         self.cameras = list(cameras)
         self.mi = mi = backend.ensure(cfg.variant)
@@ -65,6 +70,7 @@ class MeshRenderer:
                 "type": "vcolor_projective",
                 "background": [float(b) for b in cfg.background],
                 "normal_space": cfg.normal_space,
+                "silhouette_sampling": cfg.silhouette_sampling,
             }
         )
         if not isinstance(self.integrator, _integrator.integrator_class()):
