@@ -169,7 +169,11 @@ class RenderConfig:
         spp: samples per pixel of the interior (primal/colour) pass.
         spp_silhouette: samples of the projective silhouette pass per pixel of projected
             silhouette length (the MeshRenderer's count; rounded up to a power of two, at
-            least 256 per view); 0 = no visibility gradients, interior terms only.
+            least 256 per view); 0 = no visibility gradients, interior terms only. 2:
+            at equal time on scripts/bench_render.py --quality (100k faces, 256^2) the
+            position gradient's cosine to the reference is 0.9987 vs 0.9961 with 1 (and
+            0.9917 for direct_projective), for no measurable time on a smooth mesh and
+            +16 % per view on a noisy one (silhouette ~1.5x the image pixels).
         silhouette_sampling: "stratified" (samples spread evenly along the silhouette;
             lower variance at the same cost) or "independent".
         background: RGB returned where no surface is hit.
@@ -180,7 +184,7 @@ class RenderConfig:
 
     variant: str | None = None
     spp: int = 2
-    spp_silhouette: int = 1
+    spp_silhouette: int = 2
     silhouette_sampling: str = "stratified"
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     capacity_growth: float = 1.25
