@@ -54,10 +54,15 @@ def test_collapse_degenerate_leaves_a_closed_manifold_without_zero_area_faces(
 def test_renderer_gradients_are_finite_with_coincident_vertices(mi):
     from _render_scenes import camera, weights
 
+    from mitremesh.config import RenderConfig
     from mitremesh.render.renderer import MeshRenderer
 
     mesh = inject(icosphere(3), np.random.default_rng(1), coincident=12, collinear=6)
-    r = MeshRenderer([camera(48)])
+    # The 0/0 rows come from silhouette samples next to the coincident vertices; with
+    # independent silhouette samples these seeds meet them (3 of 30 calls did), the
+    # stratified default happened to meet none in 30 calls.
+    cfg = RenderConfig(spp_silhouette=1, silhouette_sampling="independent")
+    r = MeshRenderer([camera(48)], cfg)
     w = weights(48)
     r.set_mesh(mesh.positions, mesh.faces, mesh.attrs["color"])
     for seed in range(3):
