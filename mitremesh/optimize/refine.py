@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from .. import backend
 from ..config import RefineConfig
-from ..geometry import bbox_diagonal, mean_edge_length
+from ..geometry import bbox_diagonal, mean_edge_length, vertex_normals
 from ..io.background import Background, composite
 from ..mesh import Mesh
 from ..remesh import remesh
@@ -263,7 +263,10 @@ def _topology_changed(run: _Run) -> None:
     """Rebuild what depends on the faces: regularizer matrices and the step smoother."""
     state, lam = run.state, run.cfg.optim.smooth_lambda
     run.reg = Regularizer(state.V, state.faces)
-    run.smoother = LaplacianSmoother(state.V, state.faces, lam) if lam > 0 else None
+    run.smoother = None
+    if lam > 0:
+        normals = vertex_normals(state.positions, state.faces)
+        run.smoother = LaplacianSmoother(state.V, state.faces, lam, normals=normals)
 
 
 def _update_density(run: _Run) -> None:

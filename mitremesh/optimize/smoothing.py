@@ -26,18 +26,34 @@ class LaplacianSmoother:
         lam: λ ≥ 0 (0 = identity).
         tol: relative residual at which CG stops (per column).
         maxiter: CG iterations at most.
+        normals: (V, 3) unit vertex normals; given, each edge's weight is
+            max(0, n_i·n_j)^normal_power, so that opposite sides of a thin wall or a rim,
+            which are near in the graph but face away from each other, are not averaged.
+        normal_power: exponent of that weight.
     """
 
     def __init__(
-        self, num_vertices: int, faces: np.ndarray, lam: float, tol: float = 1e-3, maxiter: int = 80
+        self,
+        num_vertices: int,
+        faces: np.ndarray,
+        lam: float,
+        tol: float = 1e-3,
+        maxiter: int = 80,
+        normals: np.ndarray | None = None,
+        normal_power: float = 4.0,
     ):
         if lam < 0:
             raise ValueError(f"LaplacianSmoother: lam must be >= 0, got {lam}")
         self.lam = float(lam)
         self.tol = float(tol)
         self.maxiter = int(maxiter)
-        adj = adjacency(num_vertices, faces)
-        adj.data[:] = 1.0
+        adj = adjacency(num_vertices, faces).tocoo()
+        if normals is None:
+            w = np.ones(len(adj.data))
+        else:  # feature-aware: no smoothing across creases, rims and thin walls
+            cos = np.einsum("ij,ij->i", normals[adj.row], normals[adj.col])
+            w = np.clip(cos, 0.0, 1.0) ** normal_power
+        adj = sp.csr_matrix((w, (adj.row, adj.col)), shape=adj.shape)
         deg = np.asarray(adj.sum(axis=1)).ravel()
         self.matrix = (sp.diags(1.0 + lam * deg) - lam * adj).tocsr()  # (V, V) SPD
         self.inv_diag = 1.0 / (1.0 + lam * deg)  # (V,) Jacobi preconditioner
