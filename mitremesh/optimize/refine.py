@@ -206,21 +206,9 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         pseudo = render_pseudo_gt(renderer, initial, train_ids, cfg.render.spp) if use_geo else {}
         use_density = cfg.remesh.use_density and cfg.remesh_every > 0 and cfg.optimize_positions
         dmaps = density_maps(capture, train_ids) if use_density else {}
-    run = _Run(
-        cfg=cfg,
-        capture=capture,
-        renderer=renderer,
-        train_ids=train_ids,
-        initial=initial,
-        diag=diag,
-        lo_lim=lo_lim,
-        hi_lim=hi_lim,
-        pseudo=pseudo,
-        dmaps=dmaps,
-        background=background,
-        timer=timer,
-        ckpt_path=Path(out_dir) / CHECKPOINT if out_dir is not None else None,
-    )
+    ckpt_path = Path(out_dir) / CHECKPOINT if out_dir is not None else None
+    fields = (cfg, capture, renderer, train_ids, initial, diag, lo_lim, hi_lim, pseudo, dmaps)
+    run = _Run(*fields, background=background, timer=timer, ckpt_path=ckpt_path)
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
     run.images = {i: background.photo(capture.views[i]) for i in train_ids}
     run.masks = {i: capture.views[i].mask for i in train_ids}
