@@ -299,7 +299,10 @@ class RefineConfig:
             initial mesh's mean edge length, clamped to edge_limits).
         min_edge_pixels: lower bound of the reference edge length in pixels of the
             training views (the median footprint of a pixel on the mesh); edges much
-            smaller than a pixel cannot be constrained by the photos. 0 disables it.
+            smaller than a pixel cannot be constrained by the photos. 0 disables it. It
+            may lift the lower edge limit but never the upper one (a floor above
+            ``edge_limits[1]`` pins the length there, with a warning); the active bounds
+            are logged and written to stats.json (``edge_limits_active``).
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
@@ -366,6 +369,56 @@ def preset(name: str) -> RefineConfig:
 
 
 PRESETS = ("synthetic", "dtu", "dtc", "fast")
+
+
+@dataclasses.dataclass
+class LargeStepsConfig:
+    """Mitsuba's own fixed-topology recipe (``mitremesh refine --method largesteps``).
+
+    Its shape-optimization tutorial: ``direct_projective``, vertex positions parametrized
+    by ``mi.ad.LargeSteps`` (u = (I + λL) v, L the combinatorial Laplacian, so λ does not
+    depend on the scene scale), a uniform Adam on u, an L1 (or L2) image loss. The
+    integrator runs with its own counts (``mi.render(spp=0)``): sppc = ``spp``,
+    sppp = ``spp_silhouette``, sppi = 0.
+
+    Attributes:
+        iterations: optimization steps (the loop also stops once ``seconds`` is spent).
+        seconds: wall-clock budget including set-up; 0 = no budget.
+        views_per_step: views rendered per step; their gradients are summed on a detached
+            copy of the positions and pushed through the LargeSteps solve once.
+        lambda_: LargeSteps smoothing weight λ.
+        lr: Adam learning rate of the latent positions, times the bounding-box diagonal.
+        color_lr: Adam learning rate of the vertex colours.
+        spp: direct_projective's sppc (primal and continuous-derivative samples).
+        spp_silhouette: its sppp (primary-visibility silhouette samples per pixel).
+        loss: image loss over all pixels, ``"l1"`` (the tutorial's) or ``"l2"``.
+        seed: seed of view sampling and of the render seeds.
+    """
+
+    iterations: int = 300
+    seconds: float = 0.0
+    views_per_step: int = 1
+    lambda_: float = 25.0
+    lr: float = 0.005
+    color_lr: float = 0.02
+    spp: int = 2
+    spp_silhouette: int = 1
+    loss: Literal["l1", "l2"] = "l1"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("iterations", "views_per_step", "spp"):
+            v = getattr(self, name)
+            if isinstance(v, int) and v < 1:
+                raise ConfigError(f"{name}: expected >= 1, got {v}")
+        for name in ("lambda_", "lr", "color_lr"):
+            v = getattr(self, name)
+            if isinstance(v, int | float) and not v > 0:
+                raise ConfigError(f"{name}: expected > 0, got {v}")
+        for name in ("seconds", "spp_silhouette"):
+            v = getattr(self, name)
+            if isinstance(v, int | float) and v < 0:
+                raise ConfigError(f"{name}: expected >= 0, got {v}")
 
 
 @dataclasses.dataclass

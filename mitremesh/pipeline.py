@@ -19,12 +19,13 @@ from pathlib import Path
 
 from . import config as config_mod
 from .atomic import check_output_path, write_json_atomic
-from .config import RefineConfig
+from .config import LargeStepsConfig, RefineConfig
 from .errors import InputError
 from .io.capture import Capture, check_downscale, detect_format, index_capture, read_capture
 from .io.meshes import save_mesh
 from .mesh import Mesh
 from .metrics import chamfer
+from .optimize.baseline import refine_largesteps
 from .optimize.refine import refine
 from .optimize.report import before_after_png, loss_plot_png, render_metrics
 from .render.renderer import MeshRenderer
@@ -105,7 +106,7 @@ def refine_to_folder(
     capture,
     mesh: Mesh,
     out_dir: str | Path,
-    cfg: RefineConfig | None = None,
+    cfg: RefineConfig | LargeStepsConfig | None = None,
     gt: Mesh | None = None,
     resume: bool = False,
     progress: bool = True,
@@ -113,18 +114,29 @@ def refine_to_folder(
 ) -> dict:
     """Refine ``mesh`` against ``capture`` and write the results into ``out_dir``.
 
+    ``cfg`` picks the method: a :class:`RefineConfig` runs mitremesh's refinement, a
+    :class:`LargeStepsConfig` Mitsuba's fixed-topology recipe
+    (:func:`~mitremesh.optimize.baseline.refine_largesteps`; no checkpoints, no resume).
+    Both write the same result files.
+
     Returns:
         The summary dict also stored under ``"summary"`` in ``stats.json``.
     """
     cfg = cfg or RefineConfig()
+    if resume and isinstance(cfg, LargeStepsConfig):
+        raise InputError("--resume: the largesteps method writes no checkpoints")
     out = Path(out_dir)
     check_output_path(out, list(inputs or []), files=RESULT_FILES)
     out.mkdir(parents=True, exist_ok=True)
     config_mod.save(cfg, out / "config.toml")
-    renderer = MeshRenderer([v.camera for v in capture.views], cfg.render)
-    result = refine(
-        capture, mesh, cfg, out_dir=out, resume=resume, progress=progress, renderer=renderer
-    )
+    if isinstance(cfg, LargeStepsConfig):
+        renderer = MeshRenderer([v.camera for v in capture.views])
+        result = refine_largesteps(capture, mesh, cfg, renderer=renderer, progress=progress)
+    else:
+        renderer = MeshRenderer([v.camera for v in capture.views], cfg.render)
+        result = refine(
+            capture, mesh, cfg, out_dir=out, resume=resume, progress=progress, renderer=renderer
+        )
     refined = result.mesh.with_attrs(["color"])
 
     test_ids = list(capture.test_ids) or list(capture.train_ids)[:3]

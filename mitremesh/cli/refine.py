@@ -33,8 +33,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also write the refined mesh as refined.obj / refined.glb (refined.ply always)",
     )
     cfg = p.add_argument_group("configuration")
+    cfg.add_argument(
+        "--method",
+        choices=["mitremesh", "largesteps"],
+        default="mitremesh",
+        help="mitremesh (default): remeshing refinement; largesteps: Mitsuba's own "
+        "fixed-topology recipe (direct_projective + LargeSteps + Adam), for comparison",
+    )
     cfg.add_argument("--config", type=Path, help="TOML config (see config.toml of a run)")
-    cfg.add_argument("--preset", default="synthetic", help="synthetic | dtu | dtc | fast")
+    cfg.add_argument(
+        "--preset", help="synthetic (default) | dtu | dtc | fast (--method mitremesh only)"
+    )
     cfg.add_argument("--iterations", type=int, help="override the number of steps")
     cfg.add_argument(
         "--background",
@@ -56,15 +65,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+#: Options that only apply to ``--method mitremesh``.
+_MITREMESH_ONLY = (
+    "preset",
+    "deterministic",
+    "no_rgb",
+    "no_geo",
+    "no_telc",
+    "no_remesh",
+    "no_flips",
+    "resume",
+)
+
+
 def build_config(args):
-    from ..config import RefineConfig, load, preset
+    """The run's settings: a RefineConfig, or a LargeStepsConfig for ``--method largesteps``."""
+    from ..config import LargeStepsConfig, RefineConfig, load, preset
     from ..errors import InputError
     from ._options import apply_overrides
 
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations must be >= 1, got {args.iterations}")
-
-    cfg = load(RefineConfig, args.config) if args.config else preset(args.preset)
+    method = getattr(args, "method", "mitremesh")
+    if method == "largesteps":
+        for name in _MITREMESH_ONLY:
+            if getattr(args, name, None):
+                flag = "--" + name.replace("_", "-")
+                raise InputError(f"{flag} applies to --method mitremesh only")
+        cfg = load(LargeStepsConfig, args.config) if args.config else LargeStepsConfig()
+        apply_overrides(cfg, args, [("iterations", "iterations")])
+        return cfg
+    cfg = load(RefineConfig, args.config) if args.config else preset(args.preset or "synthetic")
     apply_overrides(cfg, args, [
         ("iterations", "iterations"),
         ("deterministic", "deterministic"),

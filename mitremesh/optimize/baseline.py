@@ -1,110 +1,191 @@
-"""Mitsuba's own fixed-topology recipe, as a baseline for benchmarks.
+"""Mitsuba's own fixed-topology recipe, as a baseline (``mitremesh refine --method largesteps``).
 
 This follows Mitsuba's shape-optimization tutorial: the ``direct_projective`` integrator,
 vertex positions parametrized by ``mi.ad.LargeSteps`` (Nicolet et al. 2021, needs
-``cholespy``) and optimized with a uniform Adam. To render the same unlit vertex colours as
+``cholespy``), a uniform Adam, an L1 image loss. To render the same unlit vertex colours as
 our integrator, the mesh carries an ``area`` emitter whose radiance is the ``vertex_color``
 mesh attribute (and a black BSDF), so the first hit returns exactly the vertex colour.
+
+Fairness: ``mi.render(..., spp=N)`` with N > 0 overrides the integrator's sppc and sppp (an
+explicit sppi = 0 stays 0 in Mitsuba 3.9.1), so every render here passes ``spp=0``
+(:data:`RENDER_SPP`) and the integrator runs with exactly its own counts. With several
+views per step the per-view gradients are accumulated on detached leaves and pushed through
+the LargeSteps solve once (pushing each view back separately only reaches the latent
+variables with the first view, DESIGN §4).
 """
 
 from __future__ import annotations
 
+import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from tqdm import tqdm
 
 from .. import backend
 from ..backend import keys
+from ..config import LargeStepsConfig
+from ..geometry import bbox_diagonal
 from ..mesh import Mesh
+from ..render.renderer import MeshRenderer
 from ..render.sensors import sensor_dict
+from .refine import RefineResult, prepare_initial
+
+log = logging.getLogger(__name__)
 
 SHAPE_ID = "mesh"
+#: The ``spp`` every ``mi.render`` call of the baseline passes: 0 keeps the integrator's own
+#: sppc/sppp/sppi (any N > 0 would replace sppc and sppp by N).
+RENDER_SPP = 0
+
+__all__ = ["LargeStepsConfig", "RENDER_SPP", "integrator_dict", "refine_largesteps"]
+
+
+def integrator_dict(cfg: LargeStepsConfig) -> dict:
+    """The ``mi.load_dict`` description of the baseline's integrator (sppi = 0 always)."""
+    return {
+        "type": "direct_projective",
+        "sppc": int(cfg.spp),
+        "sppp": int(cfg.spp_silhouette),
+        "sppi": 0,
+    }
 
 
 @dataclass
-class LargeStepsConfig:
-    """Settings of the baseline (tutorial defaults).
+class _State:
+    """What one baseline run carries between steps (Dr.Jit objects and numpy references)."""
 
-    Attributes:
-        seconds: wall-clock budget; the loop stops after the step that exceeds it.
-        max_steps: hard cap on steps.
-        lambda_: LargeSteps smoothing λ.
-        lr: Adam learning rate of the latent positions (times the scene diagonal). On the
-            64² band scene (40 s budget) 0.05 diverged, 0.002-0.01 converged (Chamfer
-            0.0069-0.0083); 0.005 gave the best held-out PSNR.
-        color_lr: Adam learning rate of the colours.
-        spp: samples per pixel of direct_projective's primal and continuous passes.
-        spp_silhouette: samples per pixel of its silhouette pass.
-        seed: view sampling seed.
-    """
-
-    seconds: float = 60.0
-    max_steps: int = 100_000
-    lambda_: float = 25.0
-    lr: float = 0.005
-    color_lr: float = 0.02
-    spp: int = 2
-    spp_silhouette: int = 1
-    seed: int = 0
+    scene: object
+    params: object
+    ls: object
+    opt: object
+    opt_c: object
+    sensors: list
+    refs: dict
+    kp: str
+    kc: str
+    losses: list = field(default_factory=list)
 
 
-def run_largesteps(capture, mesh: Mesh, cfg: LargeStepsConfig | None = None) -> tuple[Mesh, dict]:
-    """Optimize positions (LargeSteps) and colours of ``mesh`` for ``cfg.seconds``.
+def refine_largesteps(
+    capture,
+    mesh: Mesh,
+    cfg: LargeStepsConfig | None = None,
+    renderer: MeshRenderer | None = None,
+    progress: bool = False,
+) -> RefineResult:
+    """Optimize positions (LargeSteps) and colours of ``mesh`` against ``capture``.
+
+    Args:
+        capture: a :class:`mitremesh.io.capture.Capture`.
+        mesh: the initial mesh (V, 3)/(F, 3); colours are estimated from the photos when
+            absent (with ``renderer``, or a default :class:`MeshRenderer`).
+        cfg: settings; stops after ``cfg.iterations`` steps or ``cfg.seconds`` (set-up
+            included), whichever comes first.
+        renderer: a renderer over the capture's cameras, only used to estimate colours.
+        progress: show a tqdm progress bar.
 
     Returns:
-        (mesh, stats) with ``stats`` holding ``steps``, ``seconds`` and the loss curve.
+        A :class:`RefineResult` (same topology as ``mesh``) whose stats hold the per-step
+        loss, ``seconds`` (``total``, ``setup``, ``steps``), ``integrator`` and
+        ``render_spp``.
     """
     cfg = cfg or LargeStepsConfig()
-    mi = backend.ensure()
-    import drjit as dr
+    t0 = time.perf_counter()
+    train = [int(i) for i in capture.train_ids]
+    if not train:
+        raise ValueError("capture has no training views")
+    if "color" not in mesh.attrs and renderer is None:
+        renderer = MeshRenderer([v.camera for v in capture.views])
+    initial = prepare_initial(capture, mesh, renderer, train)
+    st = _build(capture, initial, cfg, train)
+    t_setup = time.perf_counter() - t0
+    rng = np.random.default_rng(cfg.seed)
+    step = 0
+    bar = tqdm(total=cfg.iterations, disable=not progress, desc="largesteps", unit="step")
+    while step < cfg.iterations and not (
+        cfg.seconds > 0 and time.perf_counter() - t0 >= cfg.seconds
+    ):
+        views = rng.choice(train, size=min(cfg.views_per_step, len(train)), replace=False)
+        st.losses.append(_step(st, [int(v) for v in views], step, cfg))
+        step += 1
+        bar.update(1)
+    bar.close()
+    out = _result_mesh(st, initial)
+    total = time.perf_counter() - t0
+    stats = {
+        "method": "largesteps",
+        "steps": [{"step": k + 1, "total": v} for k, v in enumerate(st.losses)],
+        "vertices": [[0, initial.V], [step, out.V]],
+        "seconds": {"setup": t_setup, "steps": total - t_setup, "total": total},
+        "iterations_done": step,
+        "integrator": integrator_dict(cfg),
+        "render_spp": RENDER_SPP,
+        "final_vertices": out.V,
+        "final_faces": out.F,
+    }
+    log.info("largesteps: %d steps in %.1f s", step, total)
+    return RefineResult(mesh=out, initial=initial, stats=stats)
 
+
+def _build(capture, initial: Mesh, cfg: LargeStepsConfig, train: list[int]) -> _State:
+    """Scene, LargeSteps factorization, optimizers, sensors and reference images."""
+    mi = backend.ensure()
     scene = mi.load_dict(
-        {
-            "type": "scene",
-            "integrator": {
-                "type": "direct_projective",
-                "sppc": cfg.spp,
-                "sppp": cfg.spp_silhouette,
-                "sppi": 0,
-            },
-            SHAPE_ID: _shape(mi, mesh),
-        }
+        {"type": "scene", "integrator": integrator_dict(cfg), SHAPE_ID: _shape(mi, initial)}
     )
     params = mi.traverse(scene)
     kp = keys.shape_key(SHAPE_ID, keys.VERTEX_POSITIONS)
     kc = keys.shape_key(SHAPE_ID, keys.VERTEX_COLOR)
     ls = mi.ad.LargeSteps(params[kp], params[keys.shape_key(SHAPE_ID, keys.FACES)], cfg.lambda_)
-    diag = float(np.linalg.norm(mesh.positions.max(0) - mesh.positions.min(0)))
-    opt = mi.ad.Adam(lr=cfg.lr * diag, uniform=True)
+    opt = mi.ad.Adam(lr=cfg.lr * bbox_diagonal(initial.positions), uniform=True)
     opt["u"] = ls.to_differential(params[kp])
     opt_c = mi.ad.Adam(lr=cfg.color_lr)
     opt_c["c"] = params[kc]
+    # the sampler's count only matters for passes whose count is unset; all three are set
     sensors = [mi.load_dict(sensor_dict(v.camera, spp=cfg.spp)) for v in capture.views]
-    refs = {i: mi.TensorXf(capture.views[i].image.astype(np.float32)) for i in capture.train_ids}
-    train = list(capture.train_ids)
-    rng = np.random.default_rng(cfg.seed)
-    losses = []
-    t0 = time.perf_counter()
-    step = 0
-    while step < cfg.max_steps and time.perf_counter() - t0 < cfg.seconds:
-        i = int(rng.choice(train))
-        params[kp] = ls.from_differential(opt["u"])
-        params[kc] = dr.clip(opt_c["c"], 0.0, 1.0)
-        params.update()
-        img = mi.render(scene, params, sensor=sensors[i], seed=step, spp=cfg.spp)
-        loss = dr.mean(dr.abs(img - refs[i]), axis=None)
-        dr.backward(loss)
-        opt.step()
-        opt_c.step()
-        losses.append(float(loss.array[0]))  # sync
-        step += 1
-    params[kp] = ls.from_differential(opt["u"])
-    params.update()
-    pos = np.asarray(params[kp].numpy(), np.float64).reshape(-1, 3)
-    col = np.clip(np.asarray(opt_c["c"].numpy(), np.float64).reshape(-1, 3), 0, 1)
-    out = Mesh(pos, mesh.faces.copy(), {"color": col})
-    return out, {"steps": step, "seconds": time.perf_counter() - t0, "loss": losses}
+    refs = {i: mi.TensorXf(capture.views[i].image.astype(np.float32)) for i in train}
+    return _State(scene, params, ls, opt, opt_c, sensors, refs, kp, kc)
+
+
+def _step(st: _State, views: list[int], step: int, cfg: LargeStepsConfig) -> float:
+    """One Adam step on the latent positions and the colours from ``views``; returns the loss."""
+    import drjit as dr
+
+    mi = backend.ensure()
+    pos = st.ls.from_differential(st.opt["u"])  # tracked: u -> v
+    col = dr.clip(st.opt_c["c"], 0.0, 1.0)
+    leaf_p, leaf_c = dr.detach(pos), dr.detach(col)
+    dr.enable_grad(leaf_p, leaf_c)
+    st.params[st.kp] = leaf_p
+    st.params[st.kc] = leaf_c
+    st.params.update()
+    total = 0.0
+    for j, i in enumerate(views):
+        img = mi.render(
+            st.scene, st.params, sensor=st.sensors[i], seed=step * 64 + j, spp=RENDER_SPP
+        )
+        diff = img - st.refs[i]
+        err = dr.abs(diff) if cfg.loss == "l1" else dr.square(diff)
+        loss = dr.mean(err, axis=None) / len(views)
+        dr.backward(loss)  # accumulates on the detached leaves
+        total += float(loss.array[0])  # sync
+    # one backward pass through the LargeSteps solve with the summed gradients
+    dr.backward(dr.sum(pos * dr.grad(leaf_p)) + dr.sum(col * dr.grad(leaf_c)))
+    st.opt.step()
+    st.opt_c.step()
+    return total
+
+
+def _result_mesh(st: _State, initial: Mesh) -> Mesh:
+    """The current positions and colours as a numpy :class:`Mesh` (topology of ``initial``)."""
+    import drjit as dr
+
+    pos = dr.detach(st.ls.from_differential(st.opt["u"]))
+    pos = np.asarray(pos.numpy(), np.float64).reshape(-1, 3)
+    col = np.clip(np.asarray(st.opt_c["c"].numpy(), np.float64).reshape(-1, 3), 0, 1)
+    return Mesh(pos, initial.faces.copy(), {"color": col})
 
 
 def _shape(mi, mesh: Mesh):

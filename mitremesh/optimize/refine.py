@@ -161,6 +161,7 @@ class _Run:
     nonfinite_start: tuple[int, int] = (0, 0)  # renderer's dropped-row counts at the start
     seen: np.ndarray | None = None  # (V,) training views that see each initial vertex
     coverage: dict = field(default_factory=dict)  # photo_colors.coverage of ``seen``
+    edge_limits: dict = field(default_factory=dict)  # active_edge_limits(), for stats.json
 
     @property
     def use_density(self) -> bool:
@@ -197,11 +198,8 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
             capture, cfg.background, renderer, initial, train_ids, cfg.render.spp
         )
         diag = bbox_diagonal(initial.positions)
-        lo_lim, hi_lim = (float(x) * diag for x in cfg.edge_limits)
-        if cfg.min_edge_pixels > 0:
-            foot = pixel_footprint(initial, [cams[i] for i in train_ids])
-            lo_lim = max(lo_lim, cfg.min_edge_pixels * foot)
-            hi_lim = max(hi_lim, lo_lim)
+        limits = active_edge_limits(cfg, initial, [cams[i] for i in train_ids], diag)
+        lo_lim, hi_lim = limits["lo"], limits["hi"]
         use_geo = cfg.loss.w_geo > 0
         pseudo = render_pseudo_gt(renderer, initial, train_ids, cfg.render.spp) if use_geo else {}
         use_density = cfg.remesh.use_density and cfg.remesh_every > 0 and cfg.optimize_positions
@@ -220,6 +218,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         background=background,
         timer=timer,
         ckpt_path=Path(out_dir) / CHECKPOINT if out_dir is not None else None,
+        edge_limits=limits,
     )
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
     run.images = {i: background.photo(capture.views[i]) for i in train_ids}
@@ -418,6 +417,7 @@ def _finish(run: _Run) -> RefineResult:
     stats["final_vertices"] = state.V
     stats["final_faces"] = state.F
     stats["coverage"] = run.coverage
+    stats["edge_limits_active"] = run.edge_limits
     now = run.renderer.scene.nonfinite_rows
     counts = {
         "renderer_positions": now[0] - run.nonfinite_start[0],
@@ -430,6 +430,56 @@ def _finish(run: _Run) -> RefineResult:
     stats["background"] = run.background.summary()
     _checkpoint(run)
     return RefineResult(mesh=state, initial=run.initial, stats=stats, background=run.background)
+
+
+def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> dict:
+    """The reference-edge-length bounds a run enforces, and which setting set each.
+
+    ``hi`` is always ``edge_limits[1]·diag``. The pixel floor ``min_edge_pixels`` × the
+    pixel footprint may lift ``lo`` above ``edge_limits[0]·diag`` but never above ``hi``:
+    a preset's maximum (the paper's DTU/DTC limits) holds on any camera. When the floor
+    exceeds ``hi`` the reference length is pinned at ``hi`` and a warning says so.
+
+    Args:
+        cfg: the run's settings (``edge_limits``, ``min_edge_pixels``).
+        initial: the initial mesh (its centre's depth sets the pixel footprint).
+        cams: the training cameras.
+        diag: the initial mesh's bounding-box diagonal (world units).
+
+    Returns:
+        JSON-ready dict: ``lo``/``hi`` (world units), ``lo_frac``/``hi_frac`` (fractions of
+        ``diag``), ``lo_source``/``hi_source`` (``"edge_limits"``, ``"min_edge_pixels"`` or
+        ``"edge_limits max (pixel floor above it)"``) and, with a floor, ``pixel_floor``
+        (world) and ``pixel_floor_frac``.
+    """
+    lo, hi = (float(x) * diag for x in cfg.edge_limits)
+    out: dict = {"lo_source": "edge_limits", "hi_source": "edge_limits"}
+    if cfg.min_edge_pixels > 0:
+        floor = cfg.min_edge_pixels * pixel_footprint(initial, cams)
+        out.update(pixel_floor=floor, pixel_floor_frac=floor / diag)
+        if floor > hi:
+            log.warning(
+                "min_edge_pixels = %g (%.3g of the diagonal) exceeds edge_limits max %g: the "
+                "reference edge length is pinned at the max; lower min_edge_pixels or raise "
+                "edge_limits",
+                cfg.min_edge_pixels,
+                floor / diag,
+                cfg.edge_limits[1],
+            )
+            lo, out["lo_source"] = hi, "edge_limits max (pixel floor above it)"
+        elif floor > lo:
+            lo, out["lo_source"] = floor, "min_edge_pixels"
+    out.update(lo=lo, hi=hi, lo_frac=lo / diag, hi_frac=hi / diag)
+    log.info(
+        "edge limits: lo %.4g (%.3g of the diagonal, from %s), hi %.4g (%.3g, from %s)",
+        lo,
+        out["lo_frac"],
+        out["lo_source"],
+        hi,
+        out["hi_frac"],
+        out["hi_source"],
+    )
+    return out
 
 
 def pixel_footprint(mesh: Mesh, cams) -> float:
