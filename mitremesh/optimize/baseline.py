@@ -151,6 +151,19 @@ def _build(capture, initial: Mesh, cfg: LargeStepsConfig, train: list[int]) -> _
 
 def _step(st: _State, views: list[int], step: int, cfg: LargeStepsConfig) -> float:
     """One Adam step on the latent positions and the colours from ``views``; returns the loss."""
+    loss = _accumulate(st, views, step, cfg)
+    st.opt.step()
+    st.opt_c.step()
+    return loss
+
+
+def _accumulate(st: _State, views: list[int], step: int, cfg: LargeStepsConfig) -> float:
+    """Gradients of the mean loss over ``views`` on the latents ``u`` and colours ``c``.
+
+    Each view's gradient is accumulated on detached copies of the positions and colours;
+    one backward pass then carries the sum through the LargeSteps solve. The render seed
+    of view ``i`` at ``step`` is ``step·(number of views) + i``. Returns the loss.
+    """
     import drjit as dr
 
     mi = backend.ensure()
@@ -162,19 +175,15 @@ def _step(st: _State, views: list[int], step: int, cfg: LargeStepsConfig) -> flo
     st.params[st.kc] = leaf_c
     st.params.update()
     total = 0.0
-    for j, i in enumerate(views):
-        img = mi.render(
-            st.scene, st.params, sensor=st.sensors[i], seed=step * 64 + j, spp=RENDER_SPP
-        )
+    for i in views:
+        seed = step * len(st.sensors) + i
+        img = mi.render(st.scene, st.params, sensor=st.sensors[i], seed=seed, spp=RENDER_SPP)
         diff = img - st.refs[i]
         err = dr.abs(diff) if cfg.loss == "l1" else dr.square(diff)
         loss = dr.mean(err, axis=None) / len(views)
         dr.backward(loss)  # accumulates on the detached leaves
         total += float(loss.array[0])  # sync
-    # one backward pass through the LargeSteps solve with the summed gradients
     dr.backward(dr.sum(pos * dr.grad(leaf_p)) + dr.sum(col * dr.grad(leaf_c)))
-    st.opt.step()
-    st.opt_c.step()
     return total
 
 
