@@ -1,0 +1,86 @@
+"""Edge limits that act (issue #12): the pixel floor never lifts a preset's maximum, the
+active bounds are reported, and the vertex count follows the limits (Table 6 analogue)."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from mitremesh import config
+from mitremesh.io.camera import orbit_cameras
+from mitremesh.mesh import Mesh
+from mitremesh.optimize.refine import active_edge_limits, pixel_footprint
+
+
+def _cube() -> Mesh:
+    v = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+    f = np.array(
+        [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1]]
+        + [[2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    )
+    return Mesh(v.astype(np.float64), f)
+
+
+@pytest.fixture
+def setup():
+    mesh = _cube()
+    cams = orbit_cameras(6, radius=3.0, width=64, height=64)
+    return mesh, cams, float(np.sqrt(3.0)), pixel_footprint(mesh, cams)
+
+
+def test_pixel_floor_above_the_max_pins_at_the_max_and_warns(setup, caplog):
+    mesh, cams, diag, foot = setup
+    cfg = config.preset("dtu")  # the paper's DTU limits, far below 2 px on 64x64 views
+    assert cfg.min_edge_pixels * foot > cfg.edge_limits[1] * diag
+    with caplog.at_level(logging.WARNING, logger="mitremesh.optimize.refine"):
+        lim = active_edge_limits(cfg, mesh, cams, diag)
+    assert lim["hi"] == pytest.approx(cfg.edge_limits[1] * diag)
+    assert lim["lo"] == lim["hi"] and lim["hi_source"] == "edge_limits"
+    assert lim["lo_source"] == "edge_limits max (pixel floor above it)"
+    assert lim["pixel_floor"] == pytest.approx(cfg.min_edge_pixels * foot)
+    assert "exceeds edge_limits max" in caplog.text
+
+
+def test_pixel_floor_between_the_limits_lifts_only_lo(setup):
+    mesh, cams, diag, foot = setup
+    floor = 2.0 * foot
+    cfg = config.RefineConfig(edge_limits=(0.5 * floor / diag, 4 * floor / diag))
+    lim = active_edge_limits(cfg, mesh, cams, diag)
+    assert lim["lo"] == pytest.approx(floor) and lim["lo_source"] == "min_edge_pixels"
+    assert lim["hi_frac"] == pytest.approx(cfg.edge_limits[1])
+    assert lim["lo_frac"] == pytest.approx(floor / diag)
+
+
+def test_without_a_floor_the_limits_are_the_settings(setup):
+    mesh, cams, diag, _ = setup
+    cfg = config.RefineConfig(edge_limits=(0.01, 0.1), min_edge_pixels=0.0)
+    lim = active_edge_limits(cfg, mesh, cams, diag)
+    assert (lim["lo_frac"], lim["hi_frac"]) == pytest.approx((0.01, 0.1))
+    assert lim["lo_source"] == lim["hi_source"] == "edge_limits" and "pixel_floor" not in lim
+
+
+@pytest.mark.slow
+def test_vertex_count_follows_the_edge_limits(tmp_path, mi):
+    """Table 6 analogue on a tiny generated scene: smaller limits, more vertices."""
+    from mitremesh.io.capture import load_capture
+    from mitremesh.io.meshes import load_mesh
+    from mitremesh.optimize.refine import refine
+    from mitremesh.render.renderer import MeshRenderer
+    from mitremesh.scenegen import SceneConfig, make_scene
+
+    meta = make_scene("band", tmp_path, SceneConfig(views=8, resolution=32, spp=2))
+    cap = load_capture(tmp_path)
+    init = load_mesh(tmp_path / meta["init_mesh"])
+    renderer = MeshRenderer([v.camera for v in cap.views])
+    counts = []
+    for lo, hi in ((0.04, 0.4), (0.01, 0.1), (0.004, 0.04)):
+        cfg = config.preset("fast")
+        cfg.iterations, cfg.remesh_every, cfg.checkpoint_every = 20, 2, 0
+        cfg.edge_limits, cfg.min_edge_pixels, cfg.init_edge = (lo, hi), 0.0, (lo * hi) ** 0.5
+        res = refine(cap, init, cfg, progress=False, renderer=renderer)
+        lim = res.stats["edge_limits_active"]
+        assert (lim["lo_frac"], lim["hi_frac"]) == pytest.approx((lo, hi))
+        counts.append(res.mesh.V)
+    assert counts[0] < counts[1] < counts[2], counts
