@@ -388,7 +388,9 @@ class LargeStepsConfig:
             copy of the positions and pushed through the LargeSteps solve once.
         lambda_: LargeSteps smoothing weight λ.
         lr: Adam learning rate of the latent positions, times the bounding-box diagonal.
-        color_lr: Adam learning rate of the vertex colours.
+        color_lr: Adam learning rate of the vertex colours (clamped to [0, 1] after each
+            step). On the 48² band scene (32 s, one view per step) 0.001 / 0.002 / 0.005 /
+            0.01 / 0.02 gave held-out masked PSNR 25.1 / 25.6 / 26.0 / 24.6 / 23.4 dB.
         spp: direct_projective's sppc (primal and continuous-derivative samples).
         spp_silhouette: its sppp (primary-visibility silhouette samples per pixel).
         loss: image loss over all pixels, ``"l1"`` (the tutorial's) or ``"l2"``.
@@ -400,7 +402,7 @@ class LargeStepsConfig:
     views_per_step: int = 1
     lambda_: float = 25.0
     lr: float = 0.005
-    color_lr: float = 0.02
+    color_lr: float = 0.005
     spp: int = 2
     spp_silhouette: int = 1
     loss: Literal["l1", "l2"] = "l1"

@@ -22,18 +22,31 @@ Sections (each optional):
   mesh, measured in the same run); the same at 800x600 (``--real-iterations`` steps on
   photos rendered from the GT mesh); then Mitsuba's own recipe (direct_projective +
   LargeSteps) for the same wall time on the same scene: Chamfer and PSNR of both.
+- ``limits`` (band): a Table 6 analogue: vertex count and Chamfer at four edge-limit pairs,
+  without and with the pixel floor, and the active bounds each run reported.
+- ``baseline``: band, bumpy and cup at ``--baseline-res`` (256²), the scene's init.ply:
+  ours (preset ``synthetic``, ``--iterations`` steps) vs Mitsuba's recipe
+  (:mod:`mitremesh.optimize.baseline`) given ours' wall time, tuned per scene on a λ × lr
+  grid (``--ls-lambdas``, ``--ls-lrs``, ``--ls-color-lrs``; the lowest Chamfer distance
+  wins; the grid is printed); Chamfer and masked PSNR/SSIM of both. Top-level keys
+  ``worst_cd_ratio_vs_largesteps`` (max over scenes of ours / theirs),
+  ``worst_psnr_gain_vs_largesteps_db`` (min of ours − theirs) and
+  ``scale_max_rel_cd_diff`` (ours on band in world units × ``--scales`` vs × 1, Chamfer
+  divided by the scale; also ``scale_max_psnr_diff_db``).
 
 Usage::
 
     python scripts/bench_refine.py --json out/bench_refine.json            # scenes + ablation
     python scripts/bench_refine.py --sections speed --json out/speed.json
     python scripts/bench_refine.py --sections good_init --json out/good_init.json
+    python scripts/bench_refine.py --sections baseline --json out/baseline.json
     python scripts/bench_refine.py --quick                                  # < 5 minutes
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -488,7 +501,7 @@ def speed_row(cap, mesh: Mesh, gt: Mesh, iterations: int, label: str) -> dict:
 
 
 def section_speed(args, root) -> tuple[dict, str]:
-    from mitremesh.optimize.baseline import LargeStepsConfig, run_largesteps
+    from mitremesh.config import LargeStepsConfig
 
     cap, init, gt = scene("band", root, 24, 256)
     big = subdivided(init, args.speed_faces)
@@ -510,12 +523,8 @@ def section_speed(args, root) -> tuple[dict, str]:
         real = speed_row(real_resolution_capture(cap, gt), big, gt, args.real_iterations, "800x600")
     base = None
     if args.largesteps:
-        t0 = time.perf_counter()
-        base_mesh, base_stats = run_largesteps(cap, big, LargeStepsConfig(seconds=budget))
-        base = evaluate(renderer, cap, big, base_mesh, gt)
-        base.pop("_renders")
-        base["seconds"] = time.perf_counter() - t0
-        base["steps"] = base_stats["steps"]
+        ls_cfg = LargeStepsConfig(iterations=10**7, seconds=budget)
+        base = run_baseline(cap, big, gt, ls_cfg, renderer)
         print(f"[speed] LargeSteps: {base['steps']} steps in {base['seconds']:.0f} s", flush=True)
     rows = [dict(ours, method="mitremesh", faces_init=big.F)]
     if base is not None:
@@ -539,13 +548,174 @@ def section_speed(args, root) -> tuple[dict, str]:
     return out, table(rows, cols, "Speed and fixed-topology baseline")
 
 
+def run_baseline(cap, init, gt, ls_cfg, renderer) -> dict:
+    """Mitsuba's recipe (LargeSteps) on ``init``: evaluation row plus time and steps."""
+    from mitremesh.optimize.baseline import refine_largesteps
+
+    res = refine_largesteps(cap, init, ls_cfg, renderer=renderer)
+    row = evaluate(renderer, cap, res.initial, res.mesh, gt)
+    row.pop("_renders")
+    row["seconds"] = res.stats["seconds"]["total"]
+    row["steps"] = res.stats["iterations_done"]
+    return row
+
+
+def tune_baseline(args, name, cap, init, gt, budget, renderer) -> tuple[list, dict]:
+    """The λ × lr grid of the baseline at ``budget`` seconds each; the best by Chamfer."""
+    from mitremesh.config import LargeStepsConfig
+
+    grid = []
+    for lam, lr, clr in itertools.product(args.ls_lambdas, args.ls_lrs, args.ls_color_lrs):
+        cfg = LargeStepsConfig(iterations=10**7, seconds=budget, lambda_=lam, lr=lr, color_lr=clr)
+        row = run_baseline(cap, init, gt, cfg, renderer)
+        grid.append(dict(row, scene=name, lambda_=lam, lr=lr, color_lr=clr))
+        print(
+            f"[baseline] {name} LargeSteps λ={lam:g} lr={lr:g} color_lr={clr:g}: CD "
+            f"{row['cd_refined']:.5f}, PSNR {row['psnr_refined']:.2f}, {row['steps']} steps",
+            flush=True,
+        )
+
+    def key(r):  # a diverged run (NaN Chamfer) never wins
+        cd = r["cd_refined"]
+        return cd if np.isfinite(cd) else np.inf
+
+    return grid, min(grid, key=key)
+
+
+def scaled_capture(cap, init: Mesh, gt: Mesh, s: float) -> tuple:
+    """The scene in world units × ``s``: camera translations, near/far and both meshes."""
+    from dataclasses import replace
+
+    views = []
+    for v in cap.views:
+        c = v.camera
+        c2w = c.c2w.copy()
+        c2w[:3, 3] *= s
+        views.append(replace(v, camera=replace(c, c2w=c2w, near=c.near * s, far=c.far * s)))
+
+    def scale(m: Mesh) -> Mesh:
+        out = m.copy()
+        out.positions = out.positions * s
+        return out
+
+    return replace(cap, views=views), scale(init), scale(gt)
+
+
+def scale_rows(args, root, ours_band: dict) -> list[dict]:
+    """Ours on ``band`` in world units × each of ``args.scales`` vs × 1 (Chamfer / scale)."""
+    cap, init, gt = scene("band", root, args.views, args.baseline_res)
+    rows = [dict(scale=1.0, cd=ours_band["cd_refined"], psnr=ours_band["psnr_refined"])]
+    for s in args.scales:
+        cfg = config.preset("synthetic")
+        cfg.iterations = args.iterations
+        r = run_one(*scaled_capture(cap, init, gt, s), cfg)
+        rows.append(dict(scale=s, cd=r["cd_refined"] / s, psnr=r["psnr_refined"]))
+        print(
+            f"[baseline] band ×{s:g} (ours): CD/scale {rows[-1]['cd']:.5f}, PSNR {r['psnr_refined']:.2f}"
+        )
+    for r in rows:
+        r["rel_cd_diff"] = abs(r["cd"] / rows[0]["cd"] - 1.0)
+        r["psnr_diff_db"] = abs(r["psnr"] - rows[0]["psnr"])
+    return rows
+
+
+def section_baseline(args, root) -> tuple[dict, str]:
+    """Ours (preset synthetic) vs Mitsuba's recipe tuned on a grid, at equal wall time."""
+    rows, grid = [], []
+    for name in args.scenes:
+        cap, init, gt = scene(name, root, args.views, args.baseline_res)
+        renderer = MeshRenderer([v.camera for v in cap.views])
+        cfg = config.preset("synthetic")
+        cfg.iterations = args.iterations
+        ours = run_one(cap, init, gt, cfg, renderer)
+        ours.pop("_renders")
+        g, best = tune_baseline(args, name, cap, init, gt, ours["seconds"], renderer)
+        grid += g
+        row = {"scene": name, "seconds": ours["seconds"]}
+        row.update({k: best[k] for k in ("lambda_", "lr", "color_lr")})
+        for k in ("cd_refined", "psnr_refined", "ssim_refined", "vertices"):
+            row[f"ours_{k}"], row[f"ls_{k}"] = ours[k], best[k]
+        row.update(cd_init=ours["cd_init"], psnr_init=ours["psnr_init"], ls_steps=best["steps"])
+        row["cd_ratio"] = ours["cd_refined"] / best["cd_refined"]
+        row["psnr_gain_db"] = ours["psnr_refined"] - best["psnr_refined"]
+        rows.append(row)
+        print(
+            f"[baseline] {name}: ours CD {ours['cd_refined']:.5f} PSNR {ours['psnr_refined']:.2f} "
+            f"in {ours['seconds']:.0f} s; LargeSteps (λ={best['lambda_']:g}, lr={best['lr']:g}) "
+            f"CD {best['cd_refined']:.5f} PSNR {best['psnr_refined']:.2f}",
+            flush=True,
+        )
+    ours_band = next((r for r in rows if r["scene"] == "band"), None)
+    if ours_band is None:
+        raise SystemExit("the baseline section's scale rows need 'band' in --scenes")
+    scales = scale_rows(args, root, {k[5:]: v for k, v in ours_band.items() if k[:5] == "ours_"})
+    res = {
+        "worst_cd_ratio_vs_largesteps": max(r["cd_ratio"] for r in rows),
+        "worst_psnr_gain_vs_largesteps_db": min(r["psnr_gain_db"] for r in rows),
+        "scale_max_rel_cd_diff": max(r["rel_cd_diff"] for r in scales),
+        "scale_max_psnr_diff_db": max(r["psnr_diff_db"] for r in scales),
+        "selection": "best Chamfer over the λ × lr grid, per scene",
+        "rows": rows,
+        "grid": grid,
+        "scale": scales,
+    }
+    cols = ["scene", "seconds", "cd_init", "ours_cd_refined", "ls_cd_refined", "cd_ratio"]
+    cols += ["psnr_init", "ours_psnr_refined", "ls_psnr_refined", "psnr_gain_db"]
+    cols += ["ours_ssim_refined", "ls_ssim_refined", "ours_vertices", "lambda_", "lr", "ls_steps"]
+    md = table(rows, cols, "Ours vs Mitsuba's recipe (LargeSteps) at equal wall time")
+    gcols = [
+        "scene",
+        "lambda_",
+        "lr",
+        "color_lr",
+        "cd_refined",
+        "psnr_refined",
+        "ssim_refined",
+        "steps",
+    ]
+    md += table(grid, gcols, "LargeSteps grid (chosen: lowest Chamfer per scene)")
+    md += table(
+        scales, ["scale", "cd", "rel_cd_diff", "psnr", "psnr_diff_db"], "Scale (band, ours)"
+    )
+    top = [k for k in res if k.startswith(("worst_", "scale_max"))]
+    md += "\n" + "\n".join(f"- {k}: {res[k]:.4g}" for k in top) + "\n"
+    return res, md
+
+
+EDGE_LIMITS = ((0.016, 0.16), (0.008, 0.08), (0.004, 0.04), (0.002, 0.02))
+
+
+def section_limits(args, root) -> tuple[list, str]:
+    """Table 6 analogue (band): vertex count and Chamfer vs the edge limits, without and
+    with the pixel floor (``min_edge_pixels`` 0 and the preset's), active bounds from
+    stats.json's ``edge_limits_active``; the reference length starts at the pair's
+    geometric mean so that the limits act within a short run."""
+    cap, init, gt = scene("band", root, args.views, args.res)
+    renderer = MeshRenderer([v.camera for v in cap.views])
+    rows = []
+    for floor in (0.0, config.preset("synthetic").min_edge_pixels):
+        for lo, hi in EDGE_LIMITS:
+            cfg = config.preset("synthetic")
+            cfg.iterations, cfg.min_edge_pixels = args.iterations, floor
+            cfg.edge_limits, cfg.init_edge = (lo, hi), (lo * hi) ** 0.5
+            res = refine(cap, init, cfg, progress=False, renderer=renderer)
+            act = res.stats["edge_limits_active"]
+            row = {"edge_limits": f"{lo:g}-{hi:g}", "min_edge_pixels": floor}
+            row.update(active_lo=act["lo_frac"], active_hi=act["hi_frac"], lo_from=act["lo_source"])
+            row.update(vertices=res.mesh.V, cd=chamfer(res.mesh, gt)["mean"])
+            rows.append(row)
+            print(f"[limits] {row}", flush=True)
+    cols = ["edge_limits", "min_edge_pixels", "active_lo", "active_hi", "lo_from", "vertices", "cd"]
+    return rows, table(rows, cols, "Edge limits (band; fractions of the diagonal)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
         "--sections",
         nargs="+",
         default=["scenes", "ablation"],
-        choices=["scenes", "ablation", "good_init", "background", "speed"],
+        choices=["scenes", "ablation", "good_init", "background", "speed", "baseline", "limits"],
     )
     p.add_argument("--scenes", nargs="+", default=["band", "bumpy", "cup"])
     p.add_argument("--views", type=int, default=24)
@@ -562,6 +732,11 @@ def main(argv=None) -> int:
         action="store_false",
         help="speed: skip the direct_projective + LargeSteps baseline",
     )
+    p.add_argument("--baseline-res", type=int, default=256, help="baseline section resolution")
+    p.add_argument("--ls-lambdas", type=float, nargs="+", default=[5.0, 10.0, 25.0, 50.0])
+    p.add_argument("--ls-lrs", type=float, nargs="+", default=[0.001, 0.002, 0.005])
+    p.add_argument("--ls-color-lrs", type=float, nargs="+", default=[0.005])
+    p.add_argument("--scales", type=float, nargs="+", default=[0.1, 10.0])
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
     p.add_argument("--quick", action="store_true", help="small settings (< 5 minutes)")
@@ -569,6 +744,7 @@ def main(argv=None) -> int:
     if args.quick:
         args.views, args.res, args.iterations, args.scenes = 24, 64, 80, ["band"]
         args.speed_iterations, args.speed_faces, args.real_iterations = 30, 20_000, 5
+        args.baseline_res, args.ls_lambdas, args.ls_lrs = 48, [10.0], [0.002, 0.005]
     results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
     text = ""
     for sec in args.sections:
@@ -578,9 +754,13 @@ def main(argv=None) -> int:
             "good_init": section_good_init,
             "background": section_background,
             "speed": section_speed,
+            "baseline": section_baseline,
+            "limits": section_limits,
         }[sec]
         res, md = fn(args, args.root)
         results[sec] = res
+        if sec == "baseline":  # its headline keys also at the top level
+            results.update({k: v for k, v in res.items() if k.startswith(("worst_", "scale_max"))})
         text += md
     print(text)
     if args.json:

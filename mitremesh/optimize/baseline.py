@@ -151,9 +151,12 @@ def _build(capture, initial: Mesh, cfg: LargeStepsConfig, train: list[int]) -> _
 
 def _step(st: _State, views: list[int], step: int, cfg: LargeStepsConfig) -> float:
     """One Adam step on the latent positions and the colours from ``views``; returns the loss."""
+    import drjit as dr
+
     loss = _accumulate(st, views, step, cfg)
     st.opt.step()
     st.opt_c.step()
+    st.opt_c["c"] = dr.clip(st.opt_c["c"], 0.0, 1.0)  # the tutorials' clamp (keeps moments)
     return loss
 
 
@@ -168,7 +171,7 @@ def _accumulate(st: _State, views: list[int], step: int, cfg: LargeStepsConfig) 
 
     mi = backend.ensure()
     pos = st.ls.from_differential(st.opt["u"])  # tracked: u -> v
-    col = dr.clip(st.opt_c["c"], 0.0, 1.0)
+    col = st.opt_c["c"]
     leaf_p, leaf_c = dr.detach(pos), dr.detach(col)
     dr.enable_grad(leaf_p, leaf_c)
     st.params[st.kp] = leaf_p
