@@ -21,6 +21,7 @@ _API = {
     "Gaussians": "mitremesh.io.gaussian_ply:Gaussians",
     # configuration
     "RefineConfig": "mitremesh.config:RefineConfig",
+    "LargeStepsConfig": "mitremesh.config:LargeStepsConfig",
     "SceneConfig": "mitremesh.config:SceneConfig",
     "preset": "mitremesh.config:preset",
     # input / output
@@ -36,6 +37,7 @@ _API = {
     # the job
     "initial_mesh": "mitremesh.init:initial_mesh",
     "refine": "mitremesh.optimize.refine:refine",
+    "refine_largesteps": "mitremesh.optimize.baseline:refine_largesteps",
     "refine_to_folder": "mitremesh.pipeline:refine_to_folder",
     "remesh": "mitremesh.remesh:remesh",
     "MeshRenderer": "mitremesh.render.renderer:MeshRenderer",
