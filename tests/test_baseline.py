@@ -44,9 +44,9 @@ def test_gradients_of_several_views_all_reach_the_latents(tiny_scene, mi):
     of two views is the mean of the two single-view gradients (same seeds)."""
     import drjit as dr
 
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
     from mitremesh.optimize import baseline
+    from mitremesh.pipeline import load_capture
 
     out, meta = tiny_scene
     cap = load_capture(out)

@@ -64,9 +64,9 @@ def test_without_a_floor_the_limits_are_the_settings(setup):
 @pytest.mark.slow
 def test_vertex_count_follows_the_edge_limits(tmp_path, mi):
     """Table 6 analogue on a tiny generated scene: smaller limits, more vertices."""
-    from mitremesh.io.capture import load_capture
     from mitremesh.io.meshes import load_mesh
     from mitremesh.optimize.refine import refine
+    from mitremesh.pipeline import load_capture
     from mitremesh.render.renderer import MeshRenderer
     from mitremesh.scenegen import SceneConfig, make_scene
 
