@@ -88,11 +88,14 @@ def test_cli_largesteps_improves_the_initial_mesh(tiny_scene, tmp_path, capsys):
     assert "lambda_ = 25.0" in (run / "config.toml").read_text()
 
 
-@pytest.mark.parametrize("flag", ["--no-remesh", "--deterministic", "--resume"])
+@pytest.mark.parametrize(
+    "flag", ["--no-remesh", "--deterministic", "--resume", "--background white"]
+)
 def test_cli_largesteps_refuses_mitremesh_only_options(tiny_scene, tmp_path, capsys, flag):
     out, meta = tiny_scene
     argv = ["refine", "--method", "largesteps", "--capture", str(out)]
-    argv += ["--mesh", str(out / meta["init_mesh"]), "--out", str(tmp_path / "x"), flag]
+    argv += ["--mesh", str(out / meta["init_mesh"]), "--out", str(tmp_path / "x"), *flag.split()]
+    flag = flag.split()[0]
     assert main(argv) == 2
     assert f"{flag} applies to --method mitremesh only" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

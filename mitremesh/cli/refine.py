@@ -68,6 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 #: Options that only apply to ``--method mitremesh``.
 _MITREMESH_ONLY = (
     "preset",
+    "background",
     "deterministic",
     "no_rgb",
     "no_geo",

@@ -27,6 +27,7 @@ from .. import backend
 from ..backend import keys
 from ..config import LargeStepsConfig
 from ..geometry import bbox_diagonal
+from ..io.background import Background
 from ..mesh import Mesh
 from ..render.renderer import MeshRenderer
 from ..render.sensors import sensor_dict
@@ -38,6 +39,9 @@ SHAPE_ID = "mesh"
 #: The ``spp`` every ``mi.render`` call of the baseline passes: 0 keeps the integrator's own
 #: sppc/sppp/sppi (any N > 0 would replace sppc and sppp by N).
 RENDER_SPP = 0
+#: The recipe's scene has no emitter but the mesh: it renders onto black, and RGBA photos
+#: are composited onto black to match.
+BLACK = Background("constant", (0.0, 0.0, 0.0), "largesteps: Mitsuba's recipe renders on black")
 
 __all__ = ["LargeStepsConfig", "RENDER_SPP", "integrator_dict", "refine_largesteps"]
 
@@ -126,7 +130,7 @@ def refine_largesteps(
         "final_faces": out.F,
     }
     log.info("largesteps: %d steps in %.1f s", step, total)
-    return RefineResult(mesh=out, initial=initial, stats=stats)
+    return RefineResult(mesh=out, initial=initial, stats=stats, background=BLACK)
 
 
 def _build(capture, initial: Mesh, cfg: LargeStepsConfig, train: list[int]) -> _State:
@@ -145,7 +149,7 @@ def _build(capture, initial: Mesh, cfg: LargeStepsConfig, train: list[int]) -> _
     opt_c["c"] = params[kc]
     # the sampler's count only matters for passes whose count is unset; all three are set
     sensors = [mi.load_dict(sensor_dict(v.camera, spp=cfg.spp)) for v in capture.views]
-    refs = {i: mi.TensorXf(capture.views[i].image.astype(np.float32)) for i in train}
+    refs = {i: mi.TensorXf(BLACK.photo(capture.views[i]).astype(np.float32)) for i in train}
     return _State(scene, params, ls, opt, opt_c, sensors, refs, kp, kc)
 
 
