@@ -100,9 +100,10 @@ class AdaptiveOptimizer:
 
         ``lap`` is the uniform Laplacian (I - D⁻¹A) of the current topology: the ν-scaled
         term ``w_lap·ν·(v − mean of 1-ring)`` (lengths in units of ``length_unit``) is added
-        to the gradient. With a ``smoother`` (I + λL)⁻¹, the gradient is smoothed before it
-        enters the moments and the step after the per-vertex normalization (as LargeSteps'
-        reparametrization does), so gradient noise cancels while smooth motion is kept.
+        to the gradient. With a ``smoother`` (I + λL)⁻¹ the step is smoothed after the
+        per-vertex normalization, so the noise of the normalized directions cancels while
+        smooth motion is kept. The gradient itself is not smoothed: the normalization would
+        turn the small share it leaks to vertices no view sees into full-size steps.
         """
         cfg = self.cfg
         b1, b2 = cfg.betas
@@ -111,8 +112,6 @@ class AdaptiveOptimizer:
         m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
         g = grad * unit + cfg.w_lap * nu * (lap @ mesh.positions) / unit  # unit-scene gradient
         g = self._finite(g, "positions")
-        if smoother is not None:
-            g = smoother.solve(g)
         if t > 1 and cfg.clip > 0:
             lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
             # A component that has had no gradient yet (lim == 0) must not stay frozen.
