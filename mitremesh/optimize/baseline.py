@@ -211,7 +211,10 @@ def _shape(mi, mesh: Mesh):
     props["emitter"] = mi.load_dict(
         {"type": "area", "radiance": {"type": "mesh_attribute", "name": keys.VERTEX_COLOR}}
     )
-    m = mi.Mesh(SHAPE_ID, mesh.V, mesh.F, props, has_vertex_normals=True)
+    # Face normals: the area emitter is one-sided in the shading frame, so with smooth
+    # normals grazing silhouette pixels go black and the silhouette gradient comes out ~2 %
+    # low (measured against finite differences in scripts/bench_render.py --quality).
+    m = mi.Mesh(SHAPE_ID, mesh.V, mesh.F, props, has_vertex_normals=False)
     params = mi.traverse(m)
     params[keys.VERTEX_POSITIONS] = mi.Float(mesh.positions.astype(np.float32).ravel())
     params[keys.FACES] = mi.UInt32(mesh.faces.astype(np.uint32).ravel())
