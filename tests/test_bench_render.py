@@ -2,25 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_render.py"
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_render", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from _scripts import load_script
 
 
 def test_size_groups_share_buckets_and_differ_in_size():
     from mitremesh.render.scene import bucket_index
 
-    b = _bench()
+    b = load_script("bench_render")
     groups = b.size_groups(10_000, 1.25)
     assert len(groups) >= 2
     for g in groups:
@@ -32,7 +21,7 @@ def test_size_groups_share_buckets_and_differ_in_size():
 
 @pytest.mark.slow
 def test_unseen_sizes_compile_nothing_with_padding_and_something_without():
-    b = _bench()
+    b = load_script("bench_render")
     padded = b.steady_state(4_000, 32, 1.25, iters=20, changes=4)
     assert padded["capacities_unseen_in_warmup"] == 0
     assert padded["steady_state_compiles_unseen_sizes"] == 0

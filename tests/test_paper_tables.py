@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "paper_tables.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("paper_tables", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from _scripts import load_script
 
 
 def test_quick_keeps_explicit_scenes_and_iterations():
-    pt = _script()
+    pt = load_script("paper_tables")
     a = pt.parse_args(["--quick", "--scenes", "bumpy", "--iterations", "7"])
     assert a.scenes == ["bumpy", "band"]  # + the ablation scene
     assert a.iterations == 7 and a.res == 48
