@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import mean_edge_length
 from ..mesh import Mesh
 from .carry import Step, carry_mesh, identity_parents
+from .pack import pack
 from .ranks import select_independent
 from .thresholds import as_vertex_array, edge_mean
 from .topology import Topology, build_topology
@@ -164,12 +166,11 @@ def collapse_edges(
 
 def degenerate_faces(mesh: Mesh, rel_area: float = 1e-8) -> np.ndarray:
     """(F,) bool: faces whose area is below ``rel_area`` × (mean edge length)²."""
-    xyz = soa(mesh.positions)
+    if len(mesh.faces) == 0:
+        return np.zeros(0, dtype=bool)
     f = mesh.faces
-    area = 0.5 * norm(triangle_normals(xyz, f[:, 0], f[:, 1], f[:, 2]))
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    mean_len = float(lengths(xyz, e[:, 0], e[:, 1]).mean()) if len(f) else 0.0
-    return area < rel_area * mean_len**2
+    area = 0.5 * norm(triangle_normals(soa(mesh.positions), f[:, 0], f[:, 1], f[:, 2]))
+    return area < rel_area * mean_edge_length(mesh.positions, f) ** 2
 
 
 def collapse_degenerate(
@@ -189,17 +190,12 @@ def collapse_degenerate(
         (mesh, remaining): the cleaned mesh and the number of degenerate faces left (0
         unless the link condition blocked every collapse of some).
     """
-    from .pack import pack
-
     rng = np.random.default_rng(0)
     for _ in range(max_rounds):
-        bad = degenerate_faces(mesh, rel_area)
-        if not bad.any():
+        if not degenerate_faces(mesh, rel_area).any():
             return mesh, 0
-        f = mesh.faces
-        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-        mean_len = float(lengths(soa(mesh.positions), e[:, 0], e[:, 1]).mean())
-        lo = np.sqrt(2.0 * rel_area) * mean_len  # area < lo²/2 flags exactly the degenerate
+        # area < lo²/2 flags exactly the degenerate faces (collapse_candidates' rule)
+        lo = np.sqrt(2.0 * rel_area) * mean_edge_length(mesh.positions, mesh.faces)
         step = collapse_edges(mesh, lo, rng=rng, shortest_prob=1.0)
         if step.count == 0:
             break
