@@ -254,7 +254,7 @@ def good_initial_mesh(cap, gt: Mesh, out: Path, seed: int = 0) -> Mesh:
     from mitremesh.geometry import bbox_diagonal
     from mitremesh.init import initial_mesh
 
-    depth_dir = out / f"good_init_depth_{seed}"
+    depth_dir = out / f"good_init_depth_noise{GOOD_INIT_NOISE:g}_seed{seed}"
     if not depth_dir.is_dir():
         rng = np.random.default_rng(seed)
         sigma = GOOD_INIT_NOISE * bbox_diagonal(gt.positions)

@@ -75,7 +75,8 @@ class LaplacianSmoother:
         while it < self.maxiter and ((r * r).sum(axis=0) > stop).any():
             it += 1
             ap = a @ p
-            alpha = rz / np.where((p * ap).sum(axis=0) > 0, (p * ap).sum(axis=0), 1.0)
+            pap = (p * ap).sum(axis=0)
+            alpha = rz / np.where(pap > 0, pap, 1.0)
             x += alpha * p
             r -= alpha * ap
             z = minv * r
