@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from mitremesh import config
+from mitremesh.evaluate.dtc import chamfer_scaled
 from mitremesh.io.meshes import load_mesh
 from mitremesh.mesh import Mesh
 from mitremesh.metrics import chamfer
@@ -78,9 +79,12 @@ def scene(name: str, root: Path, views: int, res: int, background="black") -> tu
 def evaluate(renderer, cap, initial: Mesh, refined: Mesh, gt: Mesh, background=None) -> dict:
     m0, r0 = render_metrics(renderer, cap, initial, cap.test_ids, background=background)
     m1, r1 = render_metrics(renderer, cap, refined, cap.test_ids, background=background)
+    train_cams = [cap.views[i].camera for i in cap.train_ids]
     return {
         "cd_init": chamfer(initial, gt)["mean"],
         "cd_refined": chamfer(refined, gt)["mean"],
+        "cd_observed_init": chamfer_scaled(initial, gt, cameras=train_cams)["chamfer"],
+        "cd_observed_refined": chamfer_scaled(refined, gt, cameras=train_cams)["chamfer"],
         "psnr_init": m0["psnr_masked"],
         "psnr_refined": m1["psnr_masked"],
         "ssim_init": m0["ssim_masked"],

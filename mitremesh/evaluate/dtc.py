@@ -18,7 +18,9 @@ import numpy as np
 
 from ..config import ChamferConfig
 from ..geometry import bbox_diagonal
+from ..mesh import Mesh
 from ..metrics import capped_mean, nearest_distances, precision_recall, surface_points
+from .observed import observed_samples
 
 #: metres -> unit factors of the metric units
 UNITS = {"m": 1.0, "cm": 100.0, "mm": 1000.0, "um": 1e6}
@@ -39,13 +41,16 @@ def unit_factor(cfg: ChamferConfig, gt_positions: np.ndarray) -> float:
     )
 
 
-def chamfer_scaled(rec, gt, cfg: ChamferConfig | None = None) -> dict:
+def chamfer_scaled(rec, gt, cfg: ChamferConfig | None = None, cameras=None) -> dict:
     """Chamfer distance of reconstruction ``rec`` against ground truth ``gt``.
 
     Args:
         rec, gt: :class:`~mitremesh.mesh.Mesh` (sampled ``cfg.samples`` times, area
             weighted) or (N, 3) point arrays (used as they are), in scene units.
         cfg: scale, unit, cap, threshold, squared/reduction (see the module doc).
+        cameras: when given, only the surface these cameras observe counts
+            (:mod:`.observed`; ``gt`` must then be a mesh): the result also holds
+            ``observed_gt_fraction`` and ``observed_rec_fraction``.
 
     Returns:
         dict with ``accuracy`` (rec -> gt), ``completeness`` (gt -> rec), ``chamfer``
@@ -61,11 +66,17 @@ def chamfer_scaled(rec, gt, cfg: ChamferConfig | None = None) -> dict:
         raise ValueError(f"ChamferConfig.cap_mode: expected clip or drop, got {cfg.cap_mode!r}")
     pa, _ = surface_points(rec, cfg.samples, cfg.seed, "rec")
     pb, gt_pos = surface_points(gt, cfg.samples, cfg.seed + 1, "gt")
+    extra: dict = {}
+    if cameras is not None:
+        if not isinstance(gt, Mesh):
+            raise ValueError("chamfer_scaled: the observed surface needs gt as a Mesh")
     k = unit_factor(cfg, gt_pos)
+    thr = cfg.threshold if cfg.threshold is not None else 0.01 * bbox_diagonal(gt_pos) * k
+    if cameras is not None:
+        pa, pb, extra = observed_samples(pa, pb, gt, cameras)
     d_ab, d_ba = nearest_distances(pa * k, pb * k)  # in the unit
     acc = capped_mean(d_ab, cfg.cap, cfg.cap_mode, cfg.squared)
     comp = capped_mean(d_ba, cfg.cap, cfg.cap_mode, cfg.squared)
-    thr = cfg.threshold if cfg.threshold is not None else 0.01 * bbox_diagonal(gt_pos) * k
     return {
         "accuracy": acc,
         "completeness": comp,
@@ -74,4 +85,5 @@ def chamfer_scaled(rec, gt, cfg: ChamferConfig | None = None) -> dict:
         "threshold": float(thr),
         "unit": cfg.unit + ("^2" if cfg.squared else ""),
         "factor": float(k),
+        **extra,
     }

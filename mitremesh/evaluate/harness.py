@@ -104,6 +104,7 @@ def evaluate_mesh(
     result["background"] = bg.summary()
     result["geometry"] = {}
     renders: dict[str, dict[int, np.ndarray]] = {}
+    train_cams = [capture.views[i].camera for i in train]
     for key, m in meshes.items():
         result[key] = {"vertices": m.V, "faces": m.F}
         metrics, renders[key] = render_metrics(renderer, capture, m, test, cfg.spp, bg)
@@ -113,6 +114,7 @@ def evaluate_mesh(
         geo: dict = {}
         if gt is not None:
             geo["chamfer"] = chamfer_scaled(m, gt, cfg.chamfer)
+            geo["chamfer_observed"] = chamfer_scaled(m, gt, cfg.chamfer, cameras=train_cams)
         if dtu_reference is not None:
             geo["dtu"] = _dtu(capture, m, dtu_reference, cfg)
         if gt_depth:
@@ -188,6 +190,11 @@ def _rows(result: dict) -> list[tuple]:
     for k, label in CHAMFER_LABELS.items():
         add(label, lambda m, k=k: g[m]["chamfer"][k], False)
     add("F-score", lambda m: g[m]["chamfer"]["fscore"], True)
+    add(
+        "Chamfer, observed surface (mean)",
+        lambda m: g[m]["chamfer_observed"]["chamfer"],
+        False,
+    )
     add("Chamfer vs GT depth", lambda m: g[m]["gt_depth"]["chamfer"]["chamfer"], False)
     add("depth error / diagonal", lambda m: g[m]["gt_depth"]["depth_abs_diag"], False)
     for k in ("accuracy", "completeness", "overall"):
