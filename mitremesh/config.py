@@ -255,9 +255,14 @@ class OptimConfig:
         betas: EMA factors (β1, β2) of the first and second gradient moments.
         nu_ref: target speed ν_ref of the edge-length controller.
         gain: controller gain of ref_len ← ref_len·(1 + gain·(ν − ν_ref)).
-        w_lap: weight of the ν-scaled Laplacian smoothing term added to the gradient, in a
-            scene scaled to a unit bounding-box diagonal (so it holds for any units; 0.17
-            equals the reference's 0.02 on our ~2.9-diagonal generated scenes).
+        w_lap: weight of Palfinger's ν-scaled Laplacian smoothing term added to the
+            gradient, in a scene scaled to a unit bounding-box diagonal (so it holds for
+            any units; 0.17 equals the reference's 0.02 on our ~2.9-diagonal generated
+            scenes). Off by default: the per-vertex step normalization turns this
+            first-order term into full-size steps toward the 1-ring centroid wherever the
+            photos constrain little, which shrinks curved, weakly textured surfaces (the
+            cup's inner wall moved 0.005-0.01 inward on a good initial mesh); the
+            Laplacian and normal-consistency losses (``loss.w_reg``) still smooth.
         smooth_lambda: λ of the (I + λL)⁻¹ smoothing (L the combinatorial Laplacian) applied
             to the position gradient and step, as in LargeSteps (Nicolet et al. 2021);
             unitless, 0 = off.
@@ -274,7 +279,7 @@ class OptimConfig:
     betas: tuple[float, float] = (0.8, 0.8)
     nu_ref: float = 0.3
     gain: float = 0.2
-    w_lap: float = 0.17
+    w_lap: float = 0.0
     smooth_lambda: float = 0.0
     clip: float = 10.0
     color_lr: float = 0.02

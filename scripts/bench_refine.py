@@ -12,7 +12,10 @@ Sections (each optional):
   GT mesh's depth maps with per-pixel Gaussian noise of 0.4 % of the bounding-box diagonal,
   colours from the photos; then the default refine. Chamfer, F-score (1 % of the diagonal)
   and masked held-out PSNR before and after; ``good_init_worst_cd_change`` (max over scenes
-  of refined / initial − 1) and ``good_init_worst_psnr_gain_db`` (min over scenes).
+  of refined / initial − 1), the same over the surface the training views observe
+  (``good_init_worst_cd_observed_change``, :mod:`mitremesh.evaluate.observed`: the cup's
+  floor and lower inner wall, 13 % of its surface, are seen by no view) and
+  ``good_init_worst_psnr_gain_db`` (min over scenes).
 - ``background`` (band): the same scene on black (RGBA), white and ``noise`` backgrounds
   (RGB photos + masks; the background detected by refine), and on white with the masks
   removed: masked PSNR, boundary colour error and Chamfer against the black run.
@@ -290,11 +293,13 @@ def section_good_init(args, root) -> tuple[dict, str]:
         f1 = chamfer(r.pop("_refined"), gt, threshold=0.01 * diag)["fscore"]
         r.update(scene=name, fscore_init=f0, fscore_refined=f1)
         r["cd_change_%"] = 100 * (r["cd_refined"] / r["cd_init"] - 1)
+        r["cd_observed_change_%"] = 100 * (r["cd_observed_refined"] / r["cd_observed_init"] - 1)
         r["psnr_gain_db"] = r["psnr_refined"] - r["psnr_init"]
         rows.append(r)
         print(
             f"[good_init] {name}: CD {r['cd_init']:.5f} -> {r['cd_refined']:.5f} "
-            f"({r['cd_change_%']:+.1f} %), F {f0:.3f} -> {f1:.3f}, PSNR {r['psnr_init']:.2f} -> "
+            f"({r['cd_change_%']:+.1f} %), observed surface {r['cd_observed_change_%']:+.1f} %, "
+            f"F {f0:.3f} -> {f1:.3f}, PSNR {r['psnr_init']:.2f} -> "
             f"{r['psnr_refined']:.2f}, {r['seconds']:.0f} s",
             flush=True,
         )
@@ -303,6 +308,9 @@ def section_good_init(args, root) -> tuple[dict, str]:
         "cd_init",
         "cd_refined",
         "cd_change_%",
+        "cd_observed_init",
+        "cd_observed_refined",
+        "cd_observed_change_%",
         "fscore_init",
         "fscore_refined",
         "psnr_init",
@@ -317,6 +325,9 @@ def section_good_init(args, root) -> tuple[dict, str]:
         "noise_fraction_of_diagonal": GOOD_INIT_NOISE,
         "tsdf_grid": GOOD_INIT_GRID,
         "good_init_worst_cd_change": max(r["cd_refined"] / r["cd_init"] - 1 for r in rows),
+        "good_init_worst_cd_observed_change": max(
+            r["cd_observed_refined"] / r["cd_observed_init"] - 1 for r in rows
+        ),
         "good_init_worst_psnr_gain_db": min(r["psnr_gain_db"] for r in rows),
     }
     title = (
