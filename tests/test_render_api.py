@@ -10,9 +10,11 @@ from _render_scenes import camera, sphere, weights
 
 from mitremesh.config import RenderConfig
 from mitremesh.io.camera import Camera
+from mitremesh.render.raycast import MeshRaycaster
 from mitremesh.render.renderer import MeshRenderer
 from mitremesh.render.scene import (
     NO_FACE,
+    SINK_DISTANCE,
     bucket_capacity,
     choose_capacity,
     pad_mesh,
@@ -166,6 +168,69 @@ def test_capacity_buckets():
     assert pos.shape == (24,) and fac.reshape(-1, 3)[1:].tolist() == [[7, 7, 7]] * 3
     with pytest.raises(ValueError, match="too small"):
         pad_mesh(np.ones((3, 3)), np.array([[0, 1, 2]]), np.ones((3, 3)), 3, 1)
+    with pytest.raises(ValueError, match="too small"):  # no padding face for the sink
+        pad_mesh(np.ones((3, 3)), np.array([[0, 1, 2]]), np.ones((3, 3)), 4, 1)
+
+
+def test_sink_vertex_lies_far_outside_and_padding_keeps_the_hits():
+    v, f, c = sphere(3)
+    pos, fac, _ = pad_mesh(v, f, c, len(v) + 5, len(f) + 7)
+    pos, fac = pos.reshape(-1, 3), fac.reshape(-1, 3)
+    diag = np.linalg.norm(v.max(0) - v.min(0))
+    assert np.all(pos[-1] - v.max(0) >= 0.99 * SINK_DISTANCE * diag)
+    np.testing.assert_array_equal(
+        pos[len(v) : -1], np.broadcast_to(v[0].astype(np.float32), (4, 3))
+    )
+    assert (fac[len(f) :] == len(pos) - 1).all()
+    # the renderer's padded BVH (sink included) gives the hits of an unpadded Embree scene
+    cam = camera(48)
+    r = MeshRenderer([cam], RenderConfig(spp=1))
+    r.set_mesh(v, f, c)
+    prim, bary = r.triangle_ids(0)
+    prim_ref, bary_ref, _ = MeshRaycaster(v, f).pixel_hits(cam)
+    assert (prim >= 0).sum() > 0.1 * prim.size
+    assert (prim != prim_ref).mean() < 0.002  # ties on shared edges only
+    same = prim == prim_ref
+    np.testing.assert_allclose(bary[same], bary_ref[same], atol=1e-4)  # float32 rays
+
+
+def test_sink_halves_the_bvh_rebuild():
+    """Embree's spatial-split searches are what the sink removes (scene.py docstring); if a
+    Mitsuba/Embree update stops honouring that, this fails and the docstring is stale."""
+    import time
+
+    import drjit as dr
+
+    from mitremesh import backend
+    from mitremesh.render.scene import to_drjit
+
+    mi = backend.ensure()
+    v, f, c = sphere(5)  # 20k faces
+    fac = np.vstack([f, [[len(v)] * 3]]).astype(np.uint32)
+
+    def rebuild_seconds(sink) -> float:
+        mesh = mi.Mesh("m", len(v) + 1, len(fac), has_vertex_normals=True)
+        params = mi.traverse(mesh)
+        params["faces"] = to_drjit(mi.UInt32, fac, np.uint32)
+        pos = np.vstack([v, sink]).astype(np.float32)
+        params["vertex_positions"] = to_drjit(mi.Float, pos, np.float32)
+        params.update()
+        sp = mi.traverse(mi.load_dict({"type": "scene", "m": mesh}))
+        times = []
+        for i in range(5):
+            x = to_drjit(mi.Float, pos * (1.0 + 1e-6 * i), np.float32)
+            dr.eval(x)
+            dr.sync_thread()
+            t = time.perf_counter()
+            sp["m.vertex_positions"] = x
+            sp.update()
+            times.append(time.perf_counter() - t)
+        return float(np.median(times))
+
+    diag = np.linalg.norm(v.max(0) - v.min(0))
+    near = rebuild_seconds(v[0])
+    far = rebuild_seconds(v.max(0) + SINK_DISTANCE * diag)
+    assert far < 0.75 * near, (far, near)
 
 
 def test_silhouette_edge_table():

@@ -2,10 +2,20 @@
 
 Mitsuba compiles new kernels whenever the vertex or face count of a mesh changes. The mesh
 buffers are therefore padded to capacities from a fixed geometric sequence: padding
-vertices sit on the first real vertex (the bounding box is unchanged) and are referenced
-by no real face; padding faces are degenerate triangles on the last padding vertex, which
-no ray can hit and which have no silhouette length. Updates go through ``mi.traverse`` and
+vertices sit on the first real vertex and are referenced by no real face; padding faces
+(one at least) are degenerate triangles on the last padding vertex, the *sink*, which no
+ray can hit and which have no silhouette length. Updates go through ``mi.traverse`` and
 ``params.update()`` with the key strings of :mod:`mitremesh.backend.keys`.
+
+The sink lies far outside the mesh (:data:`SINK_DISTANCE` bounding-box diagonals), which
+halves the time of the BVH rebuild of every update. Mitsuba 3.9.1 builds Embree scenes at
+``RTC_BUILD_QUALITY_HIGH`` with no option to change it; that builder searches spatial
+splits in every node whose two child boxes overlap by at least 5e-6 of the surface of the
+root box (Embree's ``SPATIAL_ASPLIT_AREA_THRESHOLD``), and these searches took 2/3 of the
+rebuild. The sink's triangles stretch the root box so that no node of the mesh qualifies:
+the BVH becomes a binned-SAH object-split BVH. Hits are the same; measured on the cup
+scene's 45k faces: rebuild 80 -> 36 ms, a 64k-ray cast 16.0 ms either way. The Mitsuba
+bounding box of the mesh includes the sink (nothing of ours reads it).
 """
 
 from __future__ import annotations
@@ -24,6 +34,10 @@ log = logging.getLogger(__name__)
 SHAPE_ID = "mesh"
 MIN_CAPACITY = 1024
 ALIGN = 256
+#: Distance of the sink vertex beyond the mesh's bounding box, in diagonals (module doc):
+#: far enough that the root box's surface is >= 1e8 times the mesh's, small enough that
+#: squared distances stay finite in float32 for any mesh diagonal below 1e14.
+SINK_DISTANCE = 1e4
 
 
 def bucket_index(n: int, growth: float, minimum: int = MIN_CAPACITY) -> int:
@@ -69,21 +83,24 @@ def pad_mesh(
     """Flat float32/uint32 buffers of the padded mesh.
 
     Args:
-        positions: (V, 3); faces: (F, 3); colors: (V, 3).
+        positions: (V, 3), V > 0; faces: (F, 3); colors: (V, 3).
         vertex_capacity: > V (one padding vertex at least, the sink of padding faces).
-        face_capacity: >= F.
+        face_capacity: > F (one padding face at least, see the module docstring).
 
     Returns:
         (Vc*3,) float32 positions, (Fc*3,) uint32 faces, (Vc*3,) float32 colours.
     """
     n_v, n_f = len(positions), len(faces)
-    if vertex_capacity <= n_v or face_capacity < n_f:
+    if vertex_capacity <= n_v or face_capacity <= n_f or n_v == 0:
         raise ValueError(
             f"capacities ({vertex_capacity}, {face_capacity}) too small for V={n_v}, F={n_f}"
         )
     pos = np.empty((vertex_capacity, 3), np.float32)
     pos[:n_v] = positions
-    pos[n_v:] = positions[0] if n_v else 0.0
+    pos[n_v:] = positions[0]
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    diag = float(np.linalg.norm(hi - lo)) or 1.0
+    pos[-1] = hi + SINK_DISTANCE * diag  # the sink
     col = np.zeros((vertex_capacity, 3), np.float32)
     col[:n_v] = colors
     fac = np.full((face_capacity, 3), vertex_capacity - 1, np.uint32)
@@ -234,7 +251,7 @@ class MeshScene:
         positions, faces, colors = check_mesh_arrays(positions, faces, colors)
         n_v, n_f = len(positions), len(faces)
         vcap = choose_capacity(n_v + 1, self.vertex_capacity or None, self.growth)
-        fcap = choose_capacity(n_f, self.face_capacity or None, self.growth)
+        fcap = choose_capacity(n_f + 1, self.face_capacity or None, self.growth)
         if self.scene is None:
             self._build(vcap, fcap)
         if (vcap, fcap) != (self.vertex_capacity, self.face_capacity):
