@@ -292,6 +292,21 @@ def test_no_kernel_recompiles_after_warm_up():
     assert not new, f"{len(new)} kernels compiled after warm-up"
 
 
+def test_consecutive_updates_recompute_the_normals():
+    """Each update renders the normals of its own positions (the mesh renders with a
+    detached normals leaf, which must not stop Mitsuba from recomputing them)."""
+    v, f, c = sphere(3)
+    sheared = v + np.stack([v[:, 1], 0 * v[:, 1], 0 * v[:, 1]], axis=1)
+    r = MeshRenderer([camera(RES)], RenderConfig(spp=4))
+    fresh = MeshRenderer([camera(RES)], RenderConfig(spp=4))
+    for grad in (True, False, True):
+        r.set_mesh(v, f, c, requires_grad=grad)
+        r.set_mesh(sheared, f, c, requires_grad=grad)
+        fresh.set_mesh(sheared, f, c, requires_grad=grad)
+        a, b = r.render(0, ("normal",), seed=1), fresh.render(0, ("normal",), seed=1)
+        np.testing.assert_allclose(a["normal"], b["normal"], atol=1e-6)
+
+
 def test_several_views_per_update_accumulate_like_separate_updates():
     """The graph from positions to vertex normals survives one view's backward pass."""
     v, f, c = sphere(2)

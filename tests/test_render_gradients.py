@@ -53,6 +53,14 @@ CASES = [
         0.05,
     ),
     ("scale", lambda v: v.copy(), ("rgb", "alpha", "depth", "normal"), 8e-3, 0.05),
+    # a shear turns the normals (a scale does not): the vertex-normal derivative path
+    (
+        "shear",
+        lambda v: np.stack([v[:, 1], 0 * v[:, 1], 0 * v[:, 1]], axis=1),
+        ("normal",),
+        8e-3,
+        0.05,
+    ),
 ]
 
 

@@ -225,7 +225,7 @@ class MeshRenderer:
             hits=hits,
             edges=(self._scene.scene.shapes()[0], self._scene.positions_var, self._scene.edges),
         )
-        dr.eval(dr.grad(self._scene.positions_var), dr.grad(self._scene.colors_var))  # sync
+        dr.eval([dr.grad(v) for v in self._scene.grad_vars()])  # sync
 
     def gradients(self, reset: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(V, 3) dL/dpositions and (V, 3) dL/dcolors accumulated since the last reset."""

@@ -219,6 +219,10 @@ class MeshScene:
         self._k_pos = keys.shape_key(SHAPE_ID, keys.VERTEX_POSITIONS)
         self._k_faces = keys.shape_key(SHAPE_ID, keys.FACES)
         self._k_color = keys.attribute_key(SHAPE_ID, keys.VERTEX_COLOR)
+        self._k_normals = keys.shape_key(SHAPE_ID, keys.VERTEX_NORMALS)
+        #: (Mitsuba's vertex normals of the last update, attached to the positions; the
+        #: detached AD leaf the mesh renders with), None without gradients (_detach_normals)
+        self._normals: tuple | None = None
 
     def _build(self, vertex_capacity: int, face_capacity: int) -> None:
         mi = self.mi
@@ -228,7 +232,8 @@ class MeshScene:
         mesh.add_attribute(keys.VERTEX_COLOR, 3, [0.0] * (3 * vertex_capacity))
         self.scene = mi.load_dict({"type": "scene", SHAPE_ID: mesh})
         self.params = mi.traverse(self.scene)
-        self.params.keep([self._k_pos, self._k_faces, self._k_color])
+        self.params.keep([self._k_pos, self._k_faces, self._k_color, self._k_normals])
+        self._normals = None
 
     def update(
         self,
@@ -272,11 +277,58 @@ class MeshScene:
             dr.enable_grad(p[self._k_pos])
             dr.enable_grad(p[self._k_color])
         p.update()
+        self._detach_normals(requires_grad)
         self.n_vertices, self.n_faces = n_v, n_f
         self.vertex_capacity, self.face_capacity = vcap, fcap
         self.requires_grad = requires_grad
         if requires_grad:
             self._update_edges(faces)
+
+    def _detach_normals(self, requires_grad: bool) -> None:
+        """Let the mesh render with a detached copy of its vertex normals, an AD leaf.
+
+        Mitsuba computes the normals from the positions in ``params.update()``; left
+        attached, every view's backward pass would traverse that computation (all faces)
+        again. Detached, the views of one update accumulate dL/dnormals on the leaf and
+        :meth:`_flush_normals` back-propagates it through the computation once. Measured
+        on the cup scene (45k faces, 128^2): 2.1 ms of a view's 9.5 ms interior backward.
+
+        The leaf is written into the mesh's buffer without marking the parameter dirty:
+        an update whose keys include ``vertex_normals`` makes Mitsuba keep the given
+        normals instead of recomputing them from the new positions.
+        """
+        import drjit as dr
+
+        self._normals = None
+        if not requires_grad:
+            return
+        p = self.params
+        ref, value_type, node, _ = p.properties[self._k_normals]  # as SceneParameters does
+        buffer = p.get_property(ref, value_type, node)  # a view of the mesh's member
+        attached = type(buffer)(buffer)  # a handle of its own (the member changes below)
+        leaf = dr.detach(attached)
+        dr.enable_grad(leaf)
+        p.set_property(ref, value_type, leaf)
+        self._normals = (attached, leaf)
+
+    def _flush_normals(self) -> None:
+        """Add dL/dnormals (accumulated on the normals leaf) to dL/dpositions, once."""
+        import drjit as dr
+
+        if self._normals is None:
+            return
+        attached, leaf = self._normals
+        with dr.resume_grad():
+            dr.set_grad(attached, dr.grad(leaf))
+            dr.enqueue(dr.ADMode.Backward, attached)
+            # The graph stays (no ClearEdges): more views may follow on this update.
+            dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        dr.clear_grad(leaf)
+
+    def grad_vars(self) -> list:
+        """The AD leaves that accumulate gradients (positions, colours, normals if any)."""
+        extra = [] if self._normals is None else [self._normals[1]]
+        return [self.positions_var, self.colors_var, *extra]
 
     def _update_edges(self, faces: np.ndarray) -> None:
         """Rebuild the silhouette edge table when the topology or the capacities change.
@@ -328,6 +380,7 @@ class MeshScene:
 
         if self.scene is None:
             raise RuntimeError("MeshScene.gradients(): no mesh was set")
+        self._flush_normals()
         out = []
         for var in (self.positions_var, self.colors_var):
             if dr.grad_enabled(var):
