@@ -254,7 +254,9 @@ class OptimConfig:
         lr_ramp: steps over which lr ramps up linearly from 0.
         betas: EMA factors (β1, β2) of the first and second gradient moments.
         nu_ref: target speed ν_ref of the edge-length controller.
-        gain: controller gain of ref_len ← ref_len·(1 + gain·(ν − ν_ref)).
+        gain: controller gain of ref_len ← ref_len·(1 + gain·(ν − ν_ref)); 0 holds the
+            reference edge length at its initial value (the default: with the smoothed
+            step the speed ν no longer measures convergence; Palfinger uses 0.2).
         w_lap: weight of Palfinger's ν-scaled Laplacian smoothing term added to the
             gradient, in a scene scaled to a unit bounding-box diagonal (so it holds for
             any units; 0.17 equals the reference's 0.02 on our ~2.9-diagonal generated
@@ -263,9 +265,13 @@ class OptimConfig:
             photos constrain little, which shrinks curved, weakly textured surfaces (the
             cup's inner wall moved 0.005-0.01 inward on a good initial mesh); the
             Laplacian and normal-consistency losses (``loss.w_reg``) still smooth.
-        smooth_lambda: λ of the (I + λL)⁻¹ smoothing (L the combinatorial Laplacian) applied
-            to the position gradient and step, as in LargeSteps (Nicolet et al. 2021);
-            unitless, 0 = off.
+        smooth_lambda: λ of the (I + λL)⁻¹ smoothing (L the combinatorial Laplacian) of
+            the normalized position step, as in LargeSteps (Nicolet et al. 2021); unitless,
+            0 = off. With ``gain`` 0 (the edge length held at its initial value) λ = 10
+            measured on the generated scenes (24 views 128², 300 steps): coarse start band
+            Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143;
+            good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.4 %, cup -0.7 -> -2.7 %;
+            masked PSNR higher on five of the six.
         clip: component-wise gradient clip at clip·|m1| (after the first step).
         color_lr: Adam learning rate of the vertex colours.
         color_betas: Adam betas of the colours.
@@ -278,9 +284,9 @@ class OptimConfig:
     lr_ramp: int = 20
     betas: tuple[float, float] = (0.8, 0.8)
     nu_ref: float = 0.3
-    gain: float = 0.2
+    gain: float = 0.0
     w_lap: float = 0.0
-    smooth_lambda: float = 0.0
+    smooth_lambda: float = 10.0
     clip: float = 10.0
     color_lr: float = 0.02
     color_betas: tuple[float, float] = (0.9, 0.99)

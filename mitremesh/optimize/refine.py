@@ -43,6 +43,8 @@ CHECKPOINT = "checkpoint.npz"
 #: per-vertex column: training views that saw the vertex on the initial mesh (carried by
 #: remeshing with the mean rule); colours of vertices at 0 get no updates.
 VIEWS_SEEN = "views_seen"
+#: per-vertex column: the normals the step smoother's weights were built from (for resume).
+SMOOTH_NORMALS = "smooth_normals"
 
 
 @dataclass
@@ -242,16 +244,23 @@ def _start(run: _Run, resume: bool) -> None:
     run.opt = AdaptiveOptimizer(
         cfg.optim, step=run.done, total_steps=cfg.iterations, length_unit=run.diag
     )
-    _topology_changed(run)
+    _topology_changed(run, resumed=resume)
 
 
-def _topology_changed(run: _Run) -> None:
-    """Rebuild what depends on the faces: regularizer matrices and the step smoother."""
+def _topology_changed(run: _Run, resumed: bool = False) -> None:
+    """Rebuild what depends on the faces: regularizer matrices and the step smoother.
+
+    The smoother's edge weights come from the vertex normals at the topology change; they
+    are kept as the state column ``SMOOTH_NORMALS`` so that a resumed run (``resumed``)
+    rebuilds exactly the smoother the interrupted one was using.
+    """
     state, lam = run.state, run.cfg.optim.smooth_lambda
     run.reg = Regularizer(state.V, state.faces)
     run.smoother = None
     if lam > 0:
-        normals = vertex_normals(state.positions, state.faces)
+        if not (resumed and SMOOTH_NORMALS in state.attrs):
+            state.set_attr(SMOOTH_NORMALS, vertex_normals(state.positions, state.faces))
+        normals = state.attrs[SMOOTH_NORMALS]
         run.smoother = LaplacianSmoother(state.V, state.faces, lam, normals=normals)
 
 
