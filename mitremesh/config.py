@@ -518,11 +518,15 @@ class RelightConfig:
         photo_srgb: photos are sRGB-encoded (converted to linear before fitting, so the
             materials are linear albedo). ``mitremesh relight`` sets it from the capture's
             ``color_space`` unless ``--srgb``/``--linear`` or a config file says otherwise.
+        estimate_init: initial albedo of an estimation: "shading" divides each vertex's
+            radiance by its path-traced shading under the training light (shadowing and
+            interreflection included); "scale" applies one global brightness factor only.
         seed: view-sampling and render seed.
     """
 
     iterations: int = 100
     estimate_iterations: int = 300
+    estimate_init: Literal["shading", "scale"] = "shading"
     lr: float = 0.03
     lr_final: float = 0.005
     views_per_iter: int = 2
