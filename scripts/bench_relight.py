@@ -21,7 +21,7 @@ steps; ``--mesh gt|init|PATH`` for another mesh). Rows, all on that mesh:
   jitter 0.2% of the diagonal, normal noise 0.1), written in R3DG's PLY layout and read
   back, transferred by k-NN (no fitting);
 - ``gt_cloud+ft``: the same, then material fine-tuning against the training photos;
-- ``gt_nearest`` (diagnostic, ``--rows``): the exact GT materials of the nearest GT vertex,
+- ``gt_nearest`` (the ceiling of this mesh): the exact GT materials of the nearest GT vertex,
   the ceiling that the mesh's geometry and vertex density allow.
 
 Metrics on the held-out views, inside the GT object mask, on sRGB-encoded values:
@@ -41,7 +41,7 @@ Usage::
 
     python scripts/bench_relight.py [--json out.json] [--res 256] [--quick]
 
-``--quick``: 64 px, 12 views, 60 refine steps, 30/60 fitting iterations.
+``--quick``: 64 px, 12 views, 60 refine steps, 30/150 fitting iterations.
 
 Timings on shared machines are noisy; compare rows within one run.
 """
@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from mitremesh import config
+from mitremesh.atomic import write_text_atomic
 from mitremesh.bench.materials import synthetic_cloud
 from mitremesh.config import RelightConfig
 from mitremesh.io.images import linear_to_srgb
@@ -82,6 +83,8 @@ ENVMAPS = ROOT.parent / "shared" / "data" / "envmaps"
 #: Seed offset of the GT reference renders (independent of the seeds of ours).
 REF_SEED = 1_000_003
 HEADLINE = ("relit_psnr_masked_srgb", "albedo_psnr_masked_srgb", "roughness_mse")
+CONFIG_KEYS = ("iterations", "estimate_iterations", "estimate_init", "lr", "spp_train",
+               "spp_render", "smooth_weight", "views_per_iter", "average_from")  # fmt: skip
 
 
 def make_lit_scene(out: Path, res: int, views: int) -> Path:
@@ -248,7 +251,9 @@ def parse_args():
     ap.add_argument("--estimate-iterations", type=int, help="estimation iterations (300)")
     ap.add_argument("--spp", type=int, default=64, help="relit render spp (ours)")
     ap.add_argument("--ref-spp", type=int, default=256, help="spp of the GT reference renders")
-    ap.add_argument("--rows", default="estimate,gt_cloud,gt_cloud+ft", help="comma-separated")
+    ap.add_argument(
+        "--rows", default="estimate,gt_nearest,gt_cloud,gt_cloud+ft", help="comma-separated"
+    )
     ap.add_argument("--smooth", type=float, help="override RelightConfig.smooth_weight")
     ap.add_argument("--quick", action="store_true", help="64 px, 12 views, fewer iterations")
     args = ap.parse_args()
@@ -262,7 +267,7 @@ def parse_args():
 def relight_config(args) -> RelightConfig:
     cfg = RelightConfig(spp_render=args.spp)
     if args.quick:
-        cfg.iterations, cfg.estimate_iterations = 30, 60
+        cfg.iterations, cfg.estimate_iterations = 30, 150
     if args.iterations is not None:
         cfg.iterations = args.iterations
     if args.estimate_iterations is not None:
@@ -301,21 +306,7 @@ def main() -> int:
         cloud_file = Path(tmp.name) / "cloud_from_gt.ply"
         save_r3dg(cloud_file, synthetic_cloud(gt, seed=1))
         cloud = load_r3dg(cloud_file)
-    for row in wanted:
-        t = time.perf_counter()
-        relit, m, info = material_row(row, mesh, cloud, train, train_env, cams, envs, cfg, gt)
-        nvs = render_relit(m, cams, [train_env], cfg.spp_render, cfg.max_depth, cfg.seed)
-        info["nvs_psnr"] = float(
-            np.mean([psnr(np.clip(a, 0, 1), v.image) for a, v in zip(nvs[train_env.name], test)])
-        )
-        info.update(material_metrics(m, gt, cams))
-        info.update(relit_metrics(relit, ref, masks))
-        info["seconds"] = time.perf_counter() - t
-        rows[row] = info
-        print(f"[{row}] done in {info['seconds']:.1f} s", flush=True)
-
-    main_row = "estimate" if "estimate" in rows else next(iter(rows))
-    result = {
+    header = {
         "scene": str(args.scene or "generated lit scene (temporary)"),
         "resolution": int(capture.views[0].camera.width),
         "train_views": len(train),
@@ -331,33 +322,50 @@ def main() -> int:
         "gt_cloud_input": "synthetic cloud from GT materials (R3DG cannot run here): logit "
         "noise 0.25 (base colour) / 0.3 (roughness), jitter 0.2% of the diagonal, normal "
         "noise 0.1",
-        "config": {
-            k: getattr(cfg, k)
-            for k in (
-                "iterations",
-                "estimate_iterations",
-                "lr",
-                "spp_train",
-                "spp_render",
-                "smooth_weight",
-                "views_per_iter",
-                "average_from",
-            )
-        },  # fmt: skip
+        "config": {k: getattr(cfg, k) for k in CONFIG_KEYS},
         "seconds_scene": t_scene,
         "seconds_reference_renders": t_ref,
+    }
+    result = write_result(args.json, header, rows, wanted)
+    for row in wanted:
+        t = time.perf_counter()
+        relit, m, info = material_row(row, mesh, cloud, train, train_env, cams, envs, cfg, gt)
+        nvs = render_relit(m, cams, [train_env], cfg.spp_render, cfg.max_depth, cfg.seed)
+        info["nvs_psnr"] = float(
+            np.mean([psnr(np.clip(a, 0, 1), v.image) for a, v in zip(nvs[train_env.name], test)])
+        )
+        info.update(material_metrics(m, gt, cams))
+        info.update(relit_metrics(relit, ref, masks))
+        info["seconds"] = time.perf_counter() - t
+        rows[row] = info
+        print(f"[{row}] done in {info['seconds']:.1f} s", flush=True)
+        result = write_result(args.json, header, rows, wanted)  # a killed run keeps its rows
+
+    main_row = result["main_row"]
+    print_table(rows, result, main_row)
+    tmp.cleanup()
+    return 0
+
+
+def write_result(path: Path | None, header: dict, rows: dict, wanted: list[str]) -> dict:
+    """The result so far (header, headline keys of the main row once it is done, rows),
+    written atomically to ``path`` after every row; ``complete`` says whether all rows are
+    in."""
+    main_row = "estimate" if "estimate" in wanted else wanted[0]
+    result = {
+        **header,
         "main_row": main_row,
-        **{k: rows[main_row][k] for k in HEADLINE},
+        **({k: rows[main_row][k] for k in HEADLINE} if main_row in rows else {}),
         "rows": rows,
+        "rows_pending": [r for r in wanted if r not in rows],
+        "complete": all(r in rows for r in wanted),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "load_average": list(os.getloadavg()),
     }
-    print_table(rows, result, main_row)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1))
-    tmp.cleanup()
-    return 0
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps(result, indent=1))
+    return result
 
 
 def print_table(rows: dict, result: dict, main_row: str) -> None:

@@ -7,7 +7,12 @@ import pytest
 
 from mitremesh.bench.materials import lit_test_scene, render_views
 from mitremesh.config import RelightConfig
-from mitremesh.relight.finetune import colors_from_photos, estimate_materials, fit_materials
+from mitremesh.relight.finetune import (
+    colors_from_photos,
+    estimate_materials,
+    fit_materials,
+    shading_albedo,
+)
 from mitremesh.relight.scene import Envmap
 
 CFG = dict(spp_train=8, views_per_iter=2, max_depth=3)
@@ -84,3 +89,27 @@ def test_bad_inputs(scene):
     out, rep = fit_materials(gt, views, env, RelightConfig(iterations=0))
     assert rep.iterations == 0
     np.testing.assert_array_equal(out.attrs["base_color"], gt.attrs["base_color"])
+
+
+def test_shading_albedo_divides_out_per_vertex_shading(scene):
+    """Photo colours are shaded radiance; dividing by the path-traced shading of each vertex
+    recovers the albedo far better than the one global factor of ``estimate_init="scale"``."""
+    gt, views, env = scene
+    bare = gt.with_attrs([])
+    radiance = colors_from_photos(bare, views)
+    cfg = RelightConfig(**CFG)
+    albedo, shading = shading_albedo(bare, views, env, radiance, cfg)
+    assert albedo.shape == shading.shape == (gt.V, 3)
+    assert 0.02 <= albedo.min() and albedo.max() <= 1.0
+    ok = shading.min(axis=1) > 0
+    assert ok.mean() > 0.5 and np.ptp(shading[ok].mean(axis=1)) > 0.1  # varies per vertex
+    scale = np.median(gt.attrs["base_color"][ok] / np.maximum(radiance[ok], 1e-4), axis=0)
+    err_shading = _rmse(albedo[ok], gt.attrs["base_color"][ok])
+    err_global = _rmse(np.clip(radiance[ok] * scale, 0, 1), gt.attrs["base_color"][ok])
+    assert err_shading < 0.6 * err_global, (err_shading, err_global)
+    for init in ("shading", "scale"):
+        out, rep = estimate_materials(bare, views, env, RelightConfig(estimate_iterations=0,
+                                      estimate_init=init, **CFG))  # fmt: skip
+        assert out.attrs["base_color"].shape == (gt.V, 3)
+    with pytest.raises(ValueError, match="estimate_init"):
+        estimate_materials(bare, views, env, RelightConfig(estimate_init="none", **CFG))
