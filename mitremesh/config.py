@@ -518,9 +518,11 @@ class RelightConfig:
         photo_srgb: photos are sRGB-encoded (converted to linear before fitting, so the
             materials are linear albedo). ``mitremesh relight`` sets it from the capture's
             ``color_space`` unless ``--srgb``/``--linear`` or a config file says otherwise.
-        estimate_init: initial albedo of an estimation: "shading" divides each vertex's
-            radiance by its path-traced shading under the training light (shadowing and
-            interreflection included); "scale" applies one global brightness factor only.
+        estimate_init: initial materials of an estimation: "shading" fits albedo and
+            roughness per vertex over the views against path-traced shading under the
+            training light (shadowing and interreflection included;
+            :mod:`mitremesh.relight.shading`); "scale" takes the vertex/photo colours with
+            one global brightness factor and roughness 0.5.
         seed: view-sampling and render seed.
     """
 

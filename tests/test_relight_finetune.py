@@ -11,9 +11,9 @@ from mitremesh.relight.finetune import (
     colors_from_photos,
     estimate_materials,
     fit_materials,
-    shading_albedo,
 )
 from mitremesh.relight.scene import Envmap
+from mitremesh.relight.shading import shading_init
 
 CFG = dict(spp_train=8, views_per_iter=2, max_depth=3)
 
@@ -91,25 +91,41 @@ def test_bad_inputs(scene):
     np.testing.assert_array_equal(out.attrs["base_color"], gt.attrs["base_color"])
 
 
-def test_shading_albedo_divides_out_per_vertex_shading(scene):
-    """Photo colours are shaded radiance; dividing by the path-traced shading of each vertex
-    recovers the albedo far better than the one global factor of ``estimate_init="scale"``."""
+def test_shading_init_fits_albedo_and_roughness_per_vertex(scene):
+    """Photo colours are shaded radiance; the per-vertex fit over views against path-traced
+    shading recovers the albedo far better than one global factor, and tells rough from
+    glossy vertices."""
     gt, views, env = scene
     bare = gt.with_attrs([])
     radiance = colors_from_photos(bare, views)
-    cfg = RelightConfig(**CFG)
-    albedo, shading = shading_albedo(bare, views, env, radiance, cfg)
-    assert albedo.shape == shading.shape == (gt.V, 3)
-    assert 0.02 <= albedo.min() and albedo.max() <= 1.0
-    ok = shading.min(axis=1) > 0
-    assert ok.mean() > 0.5 and np.ptp(shading[ok].mean(axis=1)) > 0.1  # varies per vertex
-    scale = np.median(gt.attrs["base_color"][ok] / np.maximum(radiance[ok], 1e-4), axis=0)
-    err_shading = _rmse(albedo[ok], gt.attrs["base_color"][ok])
-    err_global = _rmse(np.clip(radiance[ok] * scale, 0, 1), gt.attrs["base_color"][ok])
-    assert err_shading < 0.6 * err_global, (err_shading, err_global)
-    for init in ("shading", "scale"):
-        out, rep = estimate_materials(bare, views, env, RelightConfig(estimate_iterations=0,
-                                      estimate_init=init, **CFG))  # fmt: skip
+    init = shading_init(bare, views, env, RelightConfig(**CFG))
+    assert init.base_color.shape == init.diffuse.shape == (gt.V, 3)
+    assert init.roughness.shape == (gt.V, 1) and init.seen.shape == (gt.V,)
+    assert 0.02 <= init.base_color.min() and init.base_color.max() <= 1.0
+    ok = init.diffuse.min(axis=1) > 0
+    assert ok.mean() > 0.5 and np.ptp(init.diffuse[ok].mean(axis=1)) > 0.1  # varies
+    truth = gt.attrs["base_color"][ok]
+    scale = np.median(truth / np.maximum(radiance[ok], 1e-4), axis=0)
+    err_global = _rmse(np.clip(radiance[ok] * scale, 0, 1), truth)
+    err_init = _rmse(init.base_color[ok], truth)
+    assert err_init < 0.6 * err_global, (err_init, err_global)
+    r_gt = gt.attrs["roughness"][:, 0]
+    chosen = init.roughness[:, 0][init.seen >= 3]
+    r_gt = r_gt[init.seen >= 3]
+    glossy, rough = r_gt < np.quantile(r_gt, 0.3), r_gt > np.quantile(r_gt, 0.7)
+    assert chosen[glossy].mean() < chosen[rough].mean(), (
+        chosen[glossy].mean(),
+        chosen[rough].mean(),
+    )
+    assert np.all(init.roughness[init.seen < 3] == 0.5)
+
+
+def test_estimate_init_modes(scene):
+    gt, views, env = scene
+    bare = gt.with_attrs([])
+    for mode in ("shading", "scale"):
+        cfg = RelightConfig(estimate_iterations=0, estimate_init=mode, **CFG)
+        out, _ = estimate_materials(bare, views, env, cfg)
         assert out.attrs["base_color"].shape == (gt.V, 3)
     with pytest.raises(ValueError, match="estimate_init"):
         estimate_materials(bare, views, env, RelightConfig(estimate_init="none", **CFG))

@@ -38,6 +38,7 @@ from ..mesh import Mesh
 from ..render.photo_colors import fill_unseen, photo_colors
 from ..render.raycast import MeshRaycaster
 from .scene import MI_ATTRS, Envmap, MaterialScene, attribute_maps, material_arrays
+from .shading import shading_init
 
 log = logging.getLogger(__name__)
 
@@ -96,8 +97,21 @@ def colors_from_photos(mesh: Mesh, views: Sequence, srgb: bool = False) -> np.nd
         ValueError: no vertex is visible in any photo.
     """
     rc = MeshRaycaster(mesh.positions, mesh.faces)
-    images = [v.image if not srgb else srgb_to_linear(v.image[..., :3]) for v in views]
-    colors, seen = _vertex_radiance(mesh, views, images, rc)
+    nrm = vertex_normals(mesh.positions, mesh.faces)
+    cams = [v.camera for v in views]
+
+    def visible(k: int, idx: np.ndarray) -> np.ndarray:
+        return rc.visible(mesh.positions[idx], cams[k], nrm[idx])
+
+    colors, seen = photo_colors(
+        mesh.positions,
+        mesh.faces,
+        cams,
+        [v.image for v in views],
+        [v.mask for v in views],
+        visible,
+        transfer=srgb_to_linear if srgb else None,
+    )
     if not seen.any():
         raise ValueError("colors_from_photos: no vertex is visible in any photo")
     return fill_unseen(colors, seen)
@@ -365,69 +379,6 @@ def fit_materials(
     return out, report
 
 
-def _vertex_radiance(
-    mesh: Mesh, views: Sequence, images: Sequence[np.ndarray], rc: MeshRaycaster
-) -> tuple[np.ndarray, np.ndarray]:
-    """(V, 3) colour of each vertex in ``images`` (one per view) and (V,) views that saw it,
-    by the one visibility rule of :mod:`mitremesh.render.photo_colors`."""
-    nrm = vertex_normals(mesh.positions, mesh.faces)
-    cams = [v.camera for v in views]
-
-    def visible(k: int, idx: np.ndarray) -> np.ndarray:
-        return rc.visible(mesh.positions[idx], cams[k], nrm[idx])
-
-    masks = [v.mask for v in views]
-    return photo_colors(mesh.positions, mesh.faces, cams, images, masks, visible)
-
-
-def shading_albedo(
-    mesh: Mesh,
-    views: Sequence,
-    envmap: Envmap,
-    radiance: np.ndarray,
-    cfg: RelightConfig,
-    variant: str | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-vertex albedo that explains ``radiance`` under ``envmap``, self-occlusion included.
-
-    Renders every view of the mesh twice with roughness 0.5 and metallic 0: base colour 1
-    (``W``: diffuse shading plus specular) and 0 (``S``: specular only), both path-traced
-    (shadowing and interreflection included), and projects them onto the vertices by the
-    photos' visibility rule. The principled BSDF is linear in base colour, so the
-    vertex's albedo is ``(radiance - S) / (W - S)`` per channel, a different shading factor
-    per vertex, unlike one global brightness factor.
-
-    Args:
-        radiance: (V, 3) linear radiance per vertex (vertex colours or photo colours).
-
-    Returns:
-        albedo (V, 3) in [0.02, 1] (vertices seen by no view: the mean ratio of the seen
-        ones applied to their radiance); shading (V, 3) ``W - S``.
-    """
-    work = mesh.with_attrs([])
-    work.set_attr("roughness", np.full((mesh.V, 1), 0.5))
-    work.set_attr("metallic", np.zeros((mesh.V, 1)))
-    scene = MaterialScene(work, envmap, cfg.max_depth, variant)
-    rc = MeshRaycaster(mesh.positions, mesh.faces)
-    spp = max(4 * cfg.spp_train, 16)
-    shaded = {}
-    for value in (1.0, 0.0):
-        scene.set_materials(base_color=np.full((mesh.V, 3), value))
-        imgs = [
-            scene.render(v.camera, spp=spp, seed=cfg.seed + 31 * i) for i, v in enumerate(views)
-        ]
-        shaded[value], seen = _vertex_radiance(work, views, imgs, rc)
-    diffuse = shaded[1.0] - shaded[0.0]  # (V, 3), NaN where unseen
-    ok = (seen > 0) & np.all(diffuse > 1e-4, axis=1)
-    albedo = np.full((mesh.V, 3), np.nan)
-    albedo[ok] = (radiance[ok] - shaded[0.0][ok]) / diffuse[ok]
-    if not ok.any():
-        raise ValueError("shading_albedo: no vertex is lit and visible in any photo")
-    ratio = np.median(albedo[ok] / np.maximum(radiance[ok], 1e-4), axis=0)  # (3,)
-    albedo[~ok] = radiance[~ok] * ratio
-    return np.clip(albedo, 0.02, 1.0), np.nan_to_num(diffuse)
-
-
 def estimate_materials(
     mesh: Mesh,
     views: Sequence,
@@ -437,12 +388,13 @@ def estimate_materials(
 ) -> tuple[Mesh, FitReport]:
     """Materials from photos alone (no R3DG cloud), by :func:`fit_materials`.
 
-    Initial albedo: the radiance ``mesh.attrs["color"]`` (in the photos' colour space,
-    made linear) when present, else :func:`colors_from_photos`, divided per vertex by its
-    shading under ``envmap`` (:func:`shading_albedo`; ``cfg.estimate_init == "shading"``),
-    then multiplied by one brightness factor so that a render under ``envmap`` matches the
-    photos' mean inside the masks (with ``"scale"``, that factor is the only correction).
-    Roughness starts at 0.5, metallic at 0. Runs ``cfg.estimate_iterations`` iterations.
+    Initial materials (``cfg.estimate_init``): "shading" (default), per-vertex albedo and
+    roughness fitted over the views under ``envmap`` by :func:`.shading.shading_init`;
+    "scale", the radiance ``mesh.attrs["color"]`` (in the photos' colour space, made linear)
+    when present, else :func:`colors_from_photos`, with roughness 0.5. Either is then
+    multiplied by one brightness factor so that a render under ``envmap`` matches the
+    photos' mean inside the masks (for "scale" the only shading correction: vertex colours
+    hold shaded radiance). Metallic 0. Runs ``cfg.estimate_iterations`` iterations.
     """
     cfg = cfg or RelightConfig()
     _check_views(views, "estimate_materials")
@@ -450,17 +402,20 @@ def estimate_materials(
         raise ValueError(
             f"RelightConfig.estimate_init must be 'shading' or 'scale', got {cfg.estimate_init!r}"
         )
-    color = mesh.attrs.get("color")
-    if color is None:
-        color = colors_from_photos(mesh, views, cfg.photo_srgb)
-    elif cfg.photo_srgb:  # vertex colours are fitted in the photos' space
-        color = srgb_to_linear(np.clip(color, 0.0, 1.0))
-    if cfg.estimate_init == "shading":
-        color, _ = shading_albedo(mesh, views, envmap, color, cfg, variant)
     work = mesh.copy()
-    work.set_attr("base_color", np.clip(color, 0.02, 1.0))
-    work.set_attr("roughness", np.full((mesh.V, 1), 0.5))
     work.set_attr("metallic", np.zeros((mesh.V, 1)))
+    if cfg.estimate_init == "shading":
+        init = shading_init(mesh, views, envmap, cfg, variant=variant)
+        work.set_attr("base_color", init.base_color)
+        work.set_attr("roughness", init.roughness)
+    else:
+        color = mesh.attrs.get("color")
+        if color is None:
+            color = colors_from_photos(mesh, views, cfg.photo_srgb)
+        elif cfg.photo_srgb:  # vertex colours are fitted in the photos' space
+            color = srgb_to_linear(np.clip(color, 0.0, 1.0))
+        work.set_attr("base_color", np.clip(color, 0.02, 1.0))
+        work.set_attr("roughness", np.full((mesh.V, 1), 0.5))
     scene = MaterialScene(work, envmap, cfg.max_depth, variant)
     photo_sum = render_sum = 0.0
     targets = _photo_targets(work, views, cfg.photo_srgb)
