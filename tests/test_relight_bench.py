@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from tests._scripts import load_script
+from _scripts import load_script
 
 
 def test_result_written_after_each_row(tmp_path):
