@@ -13,8 +13,9 @@ against the lit photos (``refine`` with the ``synthetic`` preset, ``--refine-ite
 steps; ``--mesh gt|init|PATH`` for another mesh). Rows, all on that mesh:
 
 - ``estimate`` (the headline): no material cloud, the path of ``mitremesh relight
-  --capture`` (:func:`mitremesh.relight.relight` with photos and their light): albedo
-  initialized from the refined vertex colours, roughness 0.5, fitted to the training photos;
+  --capture`` (:func:`mitremesh.relight.relight` with photos and their light): albedo and
+  roughness initialized per vertex by :func:`mitremesh.relight.shading.shading_init` (a fit
+  over the training views against path-traced shading), then fitted to the training photos;
 - ``gt_cloud``: a cloud made **from the GT materials** by
   :func:`mitremesh.bench.materials.synthetic_cloud` (a stand-in for R3DG, which cannot run here:
   surface points, logit-space noise 0.25 on base colour and 0.3 on roughness, position
@@ -36,6 +37,11 @@ Metrics on the held-out views, inside the GT object mask, on sRGB-encoded values
 Also reported per row: the linear full-frame numbers of earlier versions
 (``relit_psnr_linear_full``, ``relit_psnr_linear_masked``, ``albedo_psnr_linear``, raw and
 aligned), relit SSIM, NVS PSNR (ours under the training light vs the held-out photos), time.
+
+Where accuracy is lost, stage by stage: ``--mesh gt --rows gt_nearest,estimate`` (GT
+materials on the GT mesh = the Monte-Carlo noise floor; estimated on the GT mesh = the
+estimator's error) next to the default run (GT / estimated materials on the refined mesh).
+The JSON is rewritten after every row (``rows_pending``, ``complete``).
 
 Usage::
 
