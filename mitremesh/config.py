@@ -269,7 +269,7 @@ class OptimConfig:
             the normalized position step, as in LargeSteps (Nicolet et al. 2021); unitless,
             0 = off. With ``gain`` 0 (the edge length held at its initial value) λ = 10
             measured on the generated scenes (24 views 128², 300 steps): coarse start band
-            Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143;
+            Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143-0.0152;
             good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.4 %, cup -0.7 -> -2.7 %;
             masked PSNR higher on five of the six.
         clip: component-wise gradient clip at clip·|m1| (after the first step).
