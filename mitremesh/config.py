@@ -270,7 +270,7 @@ class OptimConfig:
             0 = off. With ``gain`` 0 (the edge length held at its initial value) λ = 10
             measured on the generated scenes (24 views 128², 300 steps): coarse start band
             Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143-0.0152;
-            good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.4 %, cup -0.7 -> -2.7 %;
+            good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.3 %, cup -0.7 -> -3.4 %;
             masked PSNR higher on five of the six.
         clip: component-wise gradient clip at clip·|m1| (after the first step).
         color_lr: Adam learning rate of the vertex colours.

@@ -70,10 +70,9 @@ def chamfer_scaled(rec, gt, cfg: ChamferConfig | None = None, cameras=None) -> d
     if cameras is not None:
         if not isinstance(gt, Mesh):
             raise ValueError("chamfer_scaled: the observed surface needs gt as a Mesh")
+        pa, pb, extra = observed_samples(pa, pb, gt, cameras)
     k = unit_factor(cfg, gt_pos)
     thr = cfg.threshold if cfg.threshold is not None else 0.01 * bbox_diagonal(gt_pos) * k
-    if cameras is not None:
-        pa, pb, extra = observed_samples(pa, pb, gt, cameras)
     d_ab, d_ba = nearest_distances(pa * k, pb * k)  # in the unit
     acc = capped_mean(d_ab, cfg.cap, cfg.cap_mode, cfg.squared)
     comp = capped_mean(d_ba, cfg.cap, cfg.cap_mode, cfg.squared)
