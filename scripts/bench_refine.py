@@ -83,9 +83,12 @@ def evaluate(renderer, cap, initial: Mesh, refined: Mesh, gt: Mesh, background=N
     m0, r0 = render_metrics(renderer, cap, initial, cap.test_ids, background=background)
     m1, r1 = render_metrics(renderer, cap, refined, cap.test_ids, background=background)
     train_cams = [cap.views[i].camera for i in cap.train_ids]
+    c0, c1 = chamfer(initial, gt), chamfer(refined, gt)  # F-score at 1 % of the GT diagonal
     return {
-        "cd_init": chamfer(initial, gt)["mean"],
-        "cd_refined": chamfer(refined, gt)["mean"],
+        "cd_init": c0["mean"],
+        "cd_refined": c1["mean"],
+        "fscore_init": c0["fscore"],
+        "fscore_refined": c1["fscore"],
         "cd_observed_init": chamfer_scaled(initial, gt, cameras=train_cams)["chamfer"],
         "cd_observed_refined": chamfer_scaled(refined, gt, cameras=train_cams)["chamfer"],
         "psnr_init": m0["psnr_masked"],
@@ -288,10 +291,8 @@ def section_good_init(args, root) -> tuple[dict, str]:
         cfg.iterations = args.iterations
         r = run_one(cap, init, gt, cfg)
         r.pop("_renders")
-        diag = float(np.linalg.norm(gt.positions.max(0) - gt.positions.min(0)))
-        f0 = chamfer(init, gt, threshold=0.01 * diag)["fscore"]
-        f1 = chamfer(r.pop("_refined"), gt, threshold=0.01 * diag)["fscore"]
-        r.update(scene=name, fscore_init=f0, fscore_refined=f1)
+        r.pop("_refined")
+        r["scene"] = name
         r["cd_change_%"] = 100 * (r["cd_refined"] / r["cd_init"] - 1)
         r["cd_observed_change_%"] = 100 * (r["cd_observed_refined"] / r["cd_observed_init"] - 1)
         r["psnr_gain_db"] = r["psnr_refined"] - r["psnr_init"]
@@ -299,7 +300,7 @@ def section_good_init(args, root) -> tuple[dict, str]:
         print(
             f"[good_init] {name}: CD {r['cd_init']:.5f} -> {r['cd_refined']:.5f} "
             f"({r['cd_change_%']:+.1f} %), observed surface {r['cd_observed_change_%']:+.1f} %, "
-            f"F {f0:.3f} -> {f1:.3f}, PSNR {r['psnr_init']:.2f} -> "
+            f"F {r['fscore_init']:.3f} -> {r['fscore_refined']:.3f}, PSNR {r['psnr_init']:.2f} -> "
             f"{r['psnr_refined']:.2f}, {r['seconds']:.0f} s",
             flush=True,
         )
