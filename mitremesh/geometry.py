@@ -120,8 +120,10 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """(E,) lengths of ``edges`` (E, 2)."""
-    d = positions[edges[:, 0]] - positions[edges[:, 1]]
-    return np.sqrt(np.einsum("ij,ij->i", d, d))
+    p = np.ascontiguousarray(positions.T)  # (3, V): gathers along rows are cheaper
+    e0, e1 = np.ascontiguousarray(edges.T)
+    d = np.take(p, e0, axis=1) - np.take(p, e1, axis=1)
+    return np.sqrt((d * d).sum(axis=0))
 
 
 def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:

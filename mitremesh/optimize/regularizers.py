@@ -41,10 +41,15 @@ def face_adjacency_mean(faces: np.ndarray, face_edges: np.ndarray | None = None)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays (faster than np.cross for this shape)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+    """Cross products of the columns of (3, N) arrays (one row per coordinate)."""
+    return np.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _rows(matrix: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
+    """``matrix`` applied to each row of ``x`` (3, N): a (3, M) array."""
+    return np.stack([matrix @ row for row in x])
 
 
 def corner_scatter(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
@@ -65,30 +70,34 @@ def normal_consistency_loss(
     """mean_f ‖N_f − N̄_f‖² (N̄_f: mean unit normal of the edge-adjacent faces), gradient (V, 3).
 
     ``adj_mean_t`` (``adj_mean.T`` as CSR) and ``scatter`` (:func:`corner_scatter`) are
-    optional caches of topology-only operators (see :class:`Regularizer`).
+    optional caches of topology-only operators (see :class:`Regularizer`). The work runs on
+    (3, F) arrays, one row per coordinate: on row-major (F, 3) arrays the element-wise
+    passes, not the sparse products, cost most of the time.
     """
-    v0 = positions[faces[:, 0]]
-    e1, e2 = positions[faces[:, 1]] - v0, positions[faces[:, 2]] - v0
+    p = np.ascontiguousarray(positions.T)  # (3, V)
+    f0, f1, f2 = np.ascontiguousarray(faces.T)
+    v0 = np.take(p, f0, axis=1)  # (np.take: 5x faster than p[:, f0] for this shape)
+    e1, e2 = np.take(p, f1, axis=1) - v0, np.take(p, f2, axis=1) - v0
     c = _cross(e1, e2)
-    norm = np.sqrt(np.einsum("ij,ij->i", c, c))[:, None]
+    norm = np.sqrt((c * c).sum(axis=0))  # (F,)
     # zero-area faces have no normal: they take no part (no 1/0 gradient through them)
-    live = norm > 1e-12 * max(float(np.einsum("ij,ij->", e1, e1) / max(len(e1), 1)), 1e-300)
+    live = norm > 1e-12 * max(float((e1 * e1).sum() / max(e1.shape[1], 1)), 1e-300)
     norm = np.where(live, norm, 1.0)
     n = np.where(live, c / norm, 0.0)
-    r = n - adj_mean @ n  # (F, 3) residual N_f - mean of neighbours
+    r = n - _rows(adj_mean, n)  # (3, F) residual N_f - mean of neighbours
     nf = max(len(faces), 1)
-    value = float(np.einsum("ij,ij->", r, r) / nf)
-    gn = (2.0 / nf) * (r - (adj_mean.T if adj_mean_t is None else adj_mean_t) @ r)
-    gn -= n * np.einsum("ij,ij->i", gn, n)[:, None]  # through the normalization
+    value = float((r * r).sum() / nf)
+    gn = (2.0 / nf) * (r - _rows(adj_mean.T.tocsr() if adj_mean_t is None else adj_mean_t, r))
+    gn -= n * (gn * n).sum(axis=0)  # through the normalization
     gn /= norm
     gn *= live  # dead faces: n = 0 above, and no gradient through them
     g1 = _cross(e2, gn)
     g2 = _cross(gn, e1)
-    corners = np.concatenate([g1, g2, -(g1 + g2)])  # (3F, 3)
+    corners = np.concatenate([g1, g2, -(g1 + g2)], axis=1)  # (3, 3F)
     if scatter is not None:
-        return value, scatter @ corners
-    idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    return value, scatter_add(idx, corners, len(positions))
+        return value, np.ascontiguousarray(_rows(scatter, corners).T)
+    idx = np.concatenate([f1, f2, f0])
+    return value, scatter_add(idx, corners.T, len(positions))
 
 
 class Regularizer:
