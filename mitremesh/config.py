@@ -272,6 +272,15 @@ class OptimConfig:
             Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143-0.0152;
             good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.3 %, cup -0.7 -> -3.4 %;
             masked PSNR higher on five of the six.
+        smooth_gradient: also smooth the gradient with the same (I + λL)⁻¹ before the
+            moments (LargeSteps' gradient in u = (I + λL)x). Measured with ``step_floor``
+            0.05 (24 views 128², 150 steps, coarse start): band Chamfer 0.00743 -> 0.00540,
+            bumpy 0.00609 -> 0.00531, cup 0.01396 -> 0.01345 (observed 0.01187 -> 0.01049);
+            masked PSNR +0.3, +2.1, +0.0 dB.
+        step_floor: floor of the per-vertex step normalization, as a fraction of the
+            median RMS gradient over the vertices: a vertex whose gradient is far below
+            the typical one (what smoothing leaks to surface no view sees) takes a step
+            that small instead of a full-size one. 0 = the plain normalization.
         clip: component-wise gradient clip at clip·|m1| (after the first step).
         color_lr: Adam learning rate of the vertex colours.
         color_betas: Adam betas of the colours.
@@ -287,6 +296,8 @@ class OptimConfig:
     gain: float = 0.0
     w_lap: float = 0.0
     smooth_lambda: float = 10.0
+    smooth_gradient: bool = True
+    step_floor: float = 0.05
     clip: float = 10.0
     color_lr: float = 0.02
     color_betas: tuple[float, float] = (0.9, 0.99)

@@ -100,10 +100,14 @@ class AdaptiveOptimizer:
 
         ``lap`` is the uniform Laplacian (I - D⁻¹A) of the current topology: the ν-scaled
         term ``w_lap·ν·(v − mean of 1-ring)`` (lengths in units of ``length_unit``) is added
-        to the gradient. With a ``smoother`` (I + λL)⁻¹ the step is smoothed after the
+        to the gradient. With a ``smoother`` S = (I + λL)⁻¹ the step is smoothed after the
         per-vertex normalization, so the noise of the normalized directions cancels while
-        smooth motion is kept. The gradient itself is not smoothed: the normalization would
-        turn the small share it leaks to vertices no view sees into full-size steps.
+        smooth motion is kept; with ``cfg.smooth_gradient`` the gradient is smoothed before
+        the moments too (LargeSteps' parametrization u = (I + λL)x has gradient S·∂x and
+        step S·Δu). Smoothing the gradient leaks a small share of it to vertices no view
+        sees, which a plain per-vertex normalization would turn into full-size steps; the
+        normalization's floor ``cfg.step_floor`` (a fraction of the median RMS gradient)
+        keeps those steps as small as their gradient.
         """
         cfg = self.cfg
         b1, b2 = cfg.betas
@@ -112,6 +116,8 @@ class AdaptiveOptimizer:
         m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
         g = grad * unit + cfg.w_lap * nu * (lap @ mesh.positions) / unit  # unit-scene gradient
         g = self._finite(g, "positions")
+        if smoother is not None and cfg.smooth_gradient:
+            g = smoother.solve(g)
         if t > 1 and cfg.clip > 0:
             lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
             # A component that has had no gradient yet (lim == 0) must not stay frozen.
@@ -120,7 +126,9 @@ class AdaptiveOptimizer:
         m2[:] = b2 * m2 + (1 - b2) * (g * g).sum(axis=1, keepdims=True)
         m1h = m1 / (1 - b1**t)
         m2h = m2 / (1 - b2**t)
-        velocity = m1h / (np.sqrt(m2h) + 1e-8)
+        rms = np.sqrt(m2h)
+        floor = cfg.step_floor * float(np.median(rms)) if cfg.step_floor > 0 else 0.0
+        velocity = m1h / (rms + max(floor, 1e-8))
         nu[:] = np.linalg.norm(velocity, axis=1, keepdims=True)
         step = mesh.attrs["ref_len"] * velocity
         if smoother is not None:
