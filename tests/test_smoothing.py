@@ -20,7 +20,7 @@ def _sphere(sub: int = 3):
 @pytest.mark.parametrize("lam", [0.0, 1.0, 30.0])
 def test_smoother_solves_the_system_and_keeps_constant_fields(lam):
     v, f = _sphere()
-    sm = LaplacianSmoother(len(v), f, lam, tol=1e-8, maxiter=500)
+    sm = LaplacianSmoother(len(v), f, lam, tol=1e-8, maxiter=500, dtype=np.float64)
     b = np.random.default_rng(0).normal(size=(len(v), 3))
     x = sm.solve(b)
     ref = np.stack([sla.spsolve(sm.matrix.tocsc(), b[:, k]) for k in range(3)], axis=1)
@@ -29,6 +29,17 @@ def test_smoother_solves_the_system_and_keeps_constant_fields(lam):
     np.testing.assert_allclose(sm.solve(const), const, rtol=1e-9)
     if lam > 0:  # high frequencies are damped
         assert np.linalg.norm(x) < 0.5 * np.linalg.norm(b)
+
+
+def test_default_float32_solve_is_close_to_the_exact_one():
+    v, f = _sphere(4)
+    b = np.random.default_rng(1).normal(size=(len(v), 3)) + np.sin(3 * v)
+    sm = LaplacianSmoother(len(v), f, 10.0)
+    x = sm.solve(b)
+    assert x.dtype == np.float64 and x.shape == b.shape
+    ref = np.stack([sla.spsolve(sm.matrix.tocsc(), b[:, k]) for k in range(3)], axis=1)
+    assert np.linalg.norm(x - ref) < 0.05 * np.linalg.norm(ref)
+    assert 0 < sm.iterations < sm.maxiter
 
 
 def test_smoother_rejects_negative_lambda():

@@ -24,12 +24,17 @@ class LaplacianSmoother:
         num_vertices: V.
         faces: (F, 3) int faces of the current topology.
         lam: λ ≥ 0 (0 = identity).
-        tol: relative residual at which CG stops (per column).
+        tol: relative residual at which CG stops (per column). The default 3e-2 leaves
+            a relative error of 0.6 % in a smoothed step and 2-3 % in a smoothed gradient
+            (band at 57k vertices, 18-20 iterations; 1e-3 took 32).
         maxiter: CG iterations at most.
         normals: (V, 3) unit vertex normals; given, each edge's weight is
             max(0, n_i·n_j)^normal_power, so that opposite sides of a thin wall or a rim,
             which are near in the graph but face away from each other, are not averaged.
         normal_power: exponent of that weight.
+        dtype: precision of the CG iterations. float32 (the default) halves the memory
+            traffic, which sets the cost, and suits the default tolerance; a tolerance
+            below ~1e-5 needs float64.
     """
 
     def __init__(
@@ -37,10 +42,11 @@ class LaplacianSmoother:
         num_vertices: int,
         faces: np.ndarray,
         lam: float,
-        tol: float = 1e-2,
+        tol: float = 3e-2,
         maxiter: int = 80,
         normals: np.ndarray | None = None,
         normal_power: float = 4.0,
+        dtype: type = np.float32,
     ):
         if lam < 0:
             raise ValueError(f"LaplacianSmoother: lam must be >= 0, got {lam}")
@@ -60,7 +66,8 @@ class LaplacianSmoother:
         # unit diagonal, so no preconditioner product per iteration.
         self.scale = (1.0 / np.sqrt(1.0 + lam * deg))[:, None]  # (V, 1)
         s = self.scale[:, 0]
-        self.scaled = (sp.identity(num_vertices) - sp.diags(s) @ (lam * adj) @ sp.diags(s)).tocsr()
+        scaled = sp.identity(num_vertices) - sp.diags(s) @ (lam * adj) @ sp.diags(s)
+        self.scaled = scaled.tocsr().astype(dtype)
         self.iterations = 0  # of the last solve
 
     def solve(self, b: np.ndarray) -> np.ndarray:
@@ -75,7 +82,7 @@ class LaplacianSmoother:
         if self.lam == 0:
             return b.copy()
         a, scale = self.scaled, self.scale[:, 0]
-        rhs = np.ascontiguousarray(b.T) * scale  # (k, V) scaled right-hand side
+        rhs = (np.ascontiguousarray(b.T) * scale).astype(a.dtype)  # (k, V), scaled
         y = rhs.copy()  # the scaled Jacobi start
 
         def product(x):
@@ -104,5 +111,4 @@ class LaplacianSmoother:
             p += r
             rr = rr_new
         self.iterations = it
-        y *= scale
-        return np.ascontiguousarray(y.T)
+        return np.ascontiguousarray((y * scale).T, dtype=np.float64)
