@@ -18,6 +18,10 @@ from .smoothing import LaplacianSmoother
 
 log = logging.getLogger(__name__)
 
+#: CG tolerance of the gradient's smoothing: the Monte-Carlo gradient is far noisier than
+#: the 8-13 % this leaves (band, 57k vertices: 12 iterations instead of 18 at 3e-2).
+GRADIENT_TOL = 0.1
+
 STATE = {"m1": 3, "m2": 1, "nu": 1, "c_m1": 3, "c_m2": 3}
 
 
@@ -117,7 +121,7 @@ class AdaptiveOptimizer:
         g = grad * unit + cfg.w_lap * nu * (lap @ mesh.positions) / unit  # unit-scene gradient
         g = self._finite(g, "positions")
         if smoother is not None and cfg.smooth_gradient:
-            g = smoother.solve(g)
+            g = smoother.solve(g, tol=GRADIENT_TOL)
         if t > 1 and cfg.clip > 0:
             lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
             # A component that has had no gradient yet (lim == 0) must not stay frozen.

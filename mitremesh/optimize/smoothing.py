@@ -70,8 +70,9 @@ class LaplacianSmoother:
         self.scaled = scaled.tocsr().astype(dtype)
         self.iterations = 0  # of the last solve
 
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        """x (V, k) with (I + λL) x = b (V, k), to the relative tolerance ``tol``.
+    def solve(self, b: np.ndarray, tol: float | None = None) -> np.ndarray:
+        """x (V, k) with (I + λL) x = b (V, k), to the relative tolerance ``tol`` (default:
+        the smoother's).
 
         The tolerance is on the Jacobi-scaled residual of each column; the start is the
         Jacobi solution D⁻¹b, exact where the field is locally constant. The columns run as
@@ -95,7 +96,7 @@ class LaplacianSmoother:
         p = r.copy()
         tmp = np.empty_like(r)
         rr = dots(r, r)
-        stop = self.tol**2 * dots(rhs, rhs)
+        stop = (self.tol if tol is None else tol) ** 2 * dots(rhs, rhs)
         it = 0
         while it < self.maxiter and (rr > stop).any():
             it += 1
