@@ -18,9 +18,10 @@ from .smoothing import LaplacianSmoother
 
 log = logging.getLogger(__name__)
 
-#: CG tolerance of the gradient's smoothing: the Monte-Carlo gradient is far noisier than
-#: the 8-13 % this leaves (band, 57k vertices: 12 iterations instead of 18 at 3e-2).
-GRADIENT_TOL = 0.1
+#: CG tolerance of the gradient's smoothing: a few iterations from the Jacobi start already
+#: act as the low-pass filter (5 iterations; 24 views 128², 150 steps: band 0.00542 and
+#: cup 0.0143 with 0.3, 0.00545 and 0.0142-0.0146 with 0.1, 12 iterations).
+GRADIENT_TOL = 0.3
 
 STATE = {"m1": 3, "m2": 1, "nu": 1, "c_m1": 3, "c_m2": 3}
 

@@ -24,9 +24,10 @@ class LaplacianSmoother:
         num_vertices: V.
         faces: (F, 3) int faces of the current topology.
         lam: λ ≥ 0 (0 = identity).
-        tol: relative residual at which CG stops (per column). The default 3e-2 leaves
-            a relative error of 0.6 % in a smoothed step and 2-3 % in a smoothed gradient
-            (band at 57k vertices, 18-20 iterations; 1e-3 took 32).
+        tol: relative residual at which CG stops (per column). The default 0.1 leaves a
+            relative error of about 3 % in a smoothed step (band at 57k vertices: 14
+            iterations; 3e-2 took 20, 1e-3 32); 24 views 128², 150 steps gave the same
+            Chamfer with 0.1 as with 3e-2 (band 0.00540, cup 0.0142).
         maxiter: CG iterations at most.
         normals: (V, 3) unit vertex normals; given, each edge's weight is
             max(0, n_i·n_j)^normal_power, so that opposite sides of a thin wall or a rim,
@@ -42,7 +43,7 @@ class LaplacianSmoother:
         num_vertices: int,
         faces: np.ndarray,
         lam: float,
-        tol: float = 3e-2,
+        tol: float = 1e-1,
         maxiter: int = 80,
         normals: np.ndarray | None = None,
         normal_power: float = 4.0,
