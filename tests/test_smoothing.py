@@ -98,3 +98,36 @@ def test_refine_is_scale_invariant(mi, tmp_path):
     for s in (0.1, 10.0):
         assert abs(rows[s][0] / cd1 - 1) < 0.05, rows
         assert abs(rows[s][1] - p1) < 0.3, rows
+
+
+def _far_side_motion(floor: float) -> tuple[float, float]:
+    """Mean motion of the deep unseen cap (z < -0.9) relative to the seen part, and the
+    seen part's mean motion, after 10 steps with a gradient only where z > -0.6."""
+    from mitremesh.config import OptimConfig
+    from mitremesh.geometry import uniform_laplacian
+    from mitremesh.mesh import Mesh
+    from mitremesh.optimize.optimizer import AdaptiveOptimizer, init_state
+
+    v, f = _sphere(4)
+    mesh = Mesh(v.copy(), f, {"color": np.full((len(v), 3), 0.5)})
+    init_state(mesh, ref_len=0.05)
+    opt = AdaptiveOptimizer(OptimConfig(smooth_gradient=True, step_floor=floor, lr_ramp=1))
+    sm = LaplacianSmoother(len(v), f, 10.0)
+    lap = uniform_laplacian(len(v), f)
+    seen, deep = v[:, 2] > -0.6, v[:, 2] < -0.9
+    grad = np.where(seen[:, None], -v, 0.0)  # pushes the seen part outward
+    for _ in range(10):
+        opt.advance()
+        opt.step_positions(mesh, grad, lap, sm)
+    moved = np.linalg.norm(mesh.positions - v, axis=1)
+    return moved[deep].mean() / moved[seen].mean(), moved[seen].mean()
+
+
+def test_step_floor_keeps_the_smoothed_gradients_leak_from_becoming_full_steps():
+    """Smoothing the gradient leaks a share of it to the unseen cap; the plain per-vertex
+    normalization turns that share into large steps there, the floor keeps them small."""
+    plain, seen_plain = _far_side_motion(0.0)
+    floored, seen_floored = _far_side_motion(0.05)
+    assert plain > 0.4  # without the floor the deep cap moves almost half as far
+    assert floored < 0.75 * plain
+    assert seen_floored > 0.9 * seen_plain  # where the gradient is, nothing changes much
