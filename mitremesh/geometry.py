@@ -126,6 +126,15 @@ def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.sqrt((d * d).sum(axis=0))
 
 
+def row_products(matrix: sp.spmatrix, x: np.ndarray) -> np.ndarray:
+    """``matrix`` (M, N) applied to each row of ``x`` (k, N): a (k, M) array.
+
+    One sparse product per contiguous row: faster than ``matrix @ x.T`` on a (N, k) array,
+    and the (k, N) layout keeps the caller's element-wise passes cheap too.
+    """
+    return np.stack([matrix @ row for row in x])
+
+
 def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:
     edges, _ = unique_edges(faces)
     return float(edge_lengths(positions, edges).mean())

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry import edge_lengths, scatter_add, uniform_laplacian, unique_edges
+from ..geometry import edge_lengths, row_products, scatter_add, uniform_laplacian, unique_edges
 
 
 def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0):
@@ -47,11 +47,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def _rows(matrix: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
-    """``matrix`` applied to each row of ``x`` (3, N): a (3, M) array."""
-    return np.stack([matrix @ row for row in x])
-
-
 def corner_scatter(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
     """(V, 3F) 0/1 matrix summing per-corner rows ordered (corner 1, corner 2, corner 0)
     into their vertices: the scatter of :func:`normal_consistency_loss`, cached."""
@@ -84,10 +79,12 @@ def normal_consistency_loss(
     live = norm > 1e-12 * max(float((e1 * e1).sum() / max(e1.shape[1], 1)), 1e-300)
     norm = np.where(live, norm, 1.0)
     n = np.where(live, c / norm, 0.0)
-    r = n - _rows(adj_mean, n)  # (3, F) residual N_f - mean of neighbours
+    r = n - row_products(adj_mean, n)  # (3, F) residual N_f - mean of neighbours
     nf = max(len(faces), 1)
     value = float((r * r).sum() / nf)
-    gn = (2.0 / nf) * (r - _rows(adj_mean.T.tocsr() if adj_mean_t is None else adj_mean_t, r))
+    gn = (2.0 / nf) * (
+        r - row_products(adj_mean.T.tocsr() if adj_mean_t is None else adj_mean_t, r)
+    )
     gn -= n * (gn * n).sum(axis=0)  # through the normalization
     gn /= norm
     gn *= live  # dead faces: n = 0 above, and no gradient through them
@@ -95,7 +92,7 @@ def normal_consistency_loss(
     g2 = _cross(gn, e1)
     corners = np.concatenate([g1, g2, -(g1 + g2)], axis=1)  # (3, 3F)
     if scatter is not None:
-        return value, np.ascontiguousarray(_rows(scatter, corners).T)
+        return value, np.ascontiguousarray(row_products(scatter, corners).T)
     idx = np.concatenate([f1, f2, f0])
     return value, scatter_add(idx, corners.T, len(positions))
 

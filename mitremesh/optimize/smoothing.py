@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry import adjacency
+from ..geometry import adjacency, row_products
 
 
 class LaplacianSmoother:
@@ -65,9 +65,9 @@ class LaplacianSmoother:
         self.matrix = (sp.diags(1.0 + lam * deg) - lam * adj).tocsr()  # (V, V) SPD
         # CG runs on the Jacobi-scaled system S A S y = S b (x = S y, S = diag(A)^-1/2):
         # unit diagonal, so no preconditioner product per iteration.
-        self.scale = (1.0 / np.sqrt(1.0 + lam * deg))[:, None]  # (V, 1)
-        s = self.scale[:, 0]
-        scaled = sp.identity(num_vertices) - sp.diags(s) @ (lam * adj) @ sp.diags(s)
+        self.scale = 1.0 / np.sqrt(1.0 + lam * deg)  # (V,)
+        s = sp.diags(self.scale)
+        scaled = sp.identity(num_vertices) - s @ (lam * adj) @ s
         self.scaled = scaled.tocsr().astype(dtype)
         self.iterations = 0  # of the last solve
 
@@ -83,17 +83,14 @@ class LaplacianSmoother:
         b = np.asarray(b, dtype=np.float64)
         if self.lam == 0:
             return b.copy()
-        a, scale = self.scaled, self.scale[:, 0]
+        a, scale = self.scaled, self.scale
         rhs = (np.ascontiguousarray(b.T) * scale).astype(a.dtype)  # (k, V), scaled
         y = rhs.copy()  # the scaled Jacobi start
-
-        def product(x):
-            return np.stack([a @ row for row in x])
 
         def dots(u, v):
             return np.einsum("ij,ij->i", u, v)[:, None]
 
-        r = rhs - product(y)
+        r = rhs - row_products(a, y)
         p = r.copy()
         tmp = np.empty_like(r)
         rr = dots(r, r)
@@ -101,7 +98,7 @@ class LaplacianSmoother:
         it = 0
         while it < self.maxiter and (rr > stop).any():
             it += 1
-            ap = product(p)
+            ap = row_products(a, p)
             pap = dots(p, ap)
             alpha = rr / np.where(pap > 0, pap, 1.0)
             np.multiply(p, alpha, out=tmp)
