@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 
@@ -198,6 +199,128 @@ def sample_surface(
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     v0, v1, v2 = (positions[faces[fi, i]] for i in range(3))
     return v0 + u[:, None] * (v1 - v0) + v[:, None] * (v2 - v0), fi
+
+
+def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """(N, 3) closest point to each ``p[i]`` on triangle ``(a[i], b[i], c[i])``.
+
+    The region tests of Ericson, *Real-Time Collision Detection* §5.1.5, vectorized; a
+    degenerate (zero-area) triangle yields a point on one of its edges or vertices.
+    """
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = _dot(ab, ap), _dot(ac, ap)
+    bp = p - b
+    d3, d4 = _dot(ab, bp), _dot(ac, bp)
+    cp = p - c
+    d5, d6 = _dot(ab, cp), _dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    denom = va + vb + vc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = vb / denom
+        w = vc / denom
+    out = a + v[:, None] * ab + w[:, None] * ac  # interior (overwritten below where not)
+
+    def edge(mask, t, start, direction):
+        out[mask] = start[mask] + np.clip(t[mask], 0.0, 1.0)[:, None] * direction[mask]
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # edges (checked before vertices, which override them)
+        edge((vc <= 0) & (d1 >= 0) & (d3 <= 0), d1 / (d1 - d3), a, ab)
+        edge((vb <= 0) & (d2 >= 0) & (d6 <= 0), d2 / (d2 - d6), a, ac)
+        edge((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), (d4 - d3) / ((d4 - d3) + (d5 - d6)), b, c - b)
+    vert_a, vert_b, vert_c = (d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6)
+    out[vert_a], out[vert_b], out[vert_c] = a[vert_a], b[vert_b], c[vert_c]
+    bad = ~np.isfinite(out).all(axis=1)  # degenerate triangles: the nearest of the edges
+    if bad.any():
+        cand = [_closest_on_segment(p[bad], s[bad], e[bad]) for s, e in ((a, b), (b, c), (c, a))]
+        dist = np.stack([np.linalg.norm(q - p[bad], axis=1) for q in cand])
+        out[bad] = np.choose(dist.argmin(axis=0)[:, None], cand)
+    return out
+
+
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", x, y)
+
+
+def _closest_on_segment(p, s, e):
+    d = e - s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(_dot(p - s, d) / _dot(d, d), 0.0, 1.0)
+    return s + np.nan_to_num(t)[:, None] * d
+
+
+def distance_to_surface(
+    points: np.ndarray, positions: np.ndarray, faces: np.ndarray, k: int = 16
+) -> np.ndarray:
+    """(N,) exact Euclidean distance of each point to the triangle mesh's surface.
+
+    Each face is represented by the centroids of a regular subdivision into pieces no wider
+    than about twice the median face (so long needles do not loosen the bound below); the
+    candidates of a point are the faces of its ``k`` nearest piece centroids. A point whose
+    best distance could still be beaten by a face further out (best > k-th centroid
+    distance − the largest piece radius) is searched again over every piece centroid
+    within best + that radius, so the result is exact.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    pos = np.asarray(positions, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    tri = pos[faces]  # (F, 3, 3)
+    centroid = tri.mean(axis=1)
+    r_face = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
+    r_ref = max(2.0 * float(np.median(r_face)), 1e-12)
+    n = np.clip(np.ceil(r_face / r_ref), 1, 64).astype(np.int64)
+    piece_face, piece_center, radius = [np.arange(len(faces))], [centroid], [0.0]
+    radius[0] = float(r_face[n == 1].max(initial=0.0))
+    for m in np.unique(n[n > 1]):  # faces split into m² pieces each
+        fi = np.flatnonzero(n == m)
+        i, j = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+        keep = i + j < m
+        u = (i[keep] + 1.0 / 3.0) / m
+        v = (j[keep] + 1.0 / 3.0) / m
+        t = tri[fi]
+        pc = t[:, None, 0] + u[None, :, None] * (t[:, None, 1] - t[:, None, 0]) + v[
+            None, :, None
+        ] * (t[:, None, 2] - t[:, None, 0])
+        piece_face.append(np.repeat(fi, len(u)))
+        piece_center.append(pc.reshape(-1, 3))
+        radius.append(float(2.0 * r_face[fi].max() / m))  # covers the flipped pieces too
+    piece_face = np.concatenate(piece_face)
+    tree = cKDTree(np.concatenate(piece_center))
+    radius = max(radius)
+    k = min(k, len(piece_face))
+    cd, ci = tree.query(pts, k=k)
+    cd, ci = cd.reshape(len(pts), k), ci.reshape(len(pts), k)
+    best = np.empty(len(pts))
+    for chunk in np.array_split(np.arange(len(pts)), max(1, len(pts) * k // 2_000_000)):
+        best[chunk] = _min_distance(pts[chunk], tri, piece_face[ci[chunk]])
+    # Any face nearer than ``best`` has a piece centroid within best + radius: search those.
+    todo = np.flatnonzero(best > cd[:, -1] - radius)
+    for chunk in np.array_split(todo, max(1, len(todo) // 2000)):
+        if not len(chunk):
+            continue
+        near = tree.query_ball_point(pts[chunk], best[chunk] + radius)
+        lens = np.fromiter((len(n) for n in near), dtype=np.int64, count=len(chunk))
+        cand = piece_face[np.concatenate(near).astype(np.int64)]
+        owner = np.repeat(np.arange(len(chunk)), lens)
+        d = np.empty(len(cand))
+        for part in np.array_split(np.arange(len(cand)), max(1, len(cand) // 2_000_000)):
+            f = tri[cand[part]]
+            q = pts[chunk][owner[part]]
+            d[part] = np.linalg.norm(closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2]) - q, axis=1)
+        start = np.concatenate([[0], np.cumsum(lens)[:-1]])
+        best[chunk] = np.minimum(best[chunk], np.minimum.reduceat(d, start))
+    return best
+
+
+def _min_distance(p: np.ndarray, tri: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """(N,) distance of each point ``p[i]`` to the nearest of its faces ``cand[i]`` (N, k)."""
+    k = cand.shape[1]
+    q = np.repeat(p, k, axis=0)
+    f = tri[cand.ravel()]
+    near = closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2])
+    return np.linalg.norm(near - q, axis=1).reshape(len(p), k).min(axis=1)
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:

@@ -3,8 +3,12 @@
 Chamfer distance compares two surfaces through area-weighted random samples of each:
 *accuracy* is the mean distance from the samples of ``a`` (the reconstruction) to ``b`` (the
 ground truth), *completeness* the mean distance from the samples of ``b`` to ``a``, and the
-Chamfer distance is their mean. Point sets can be given instead of meshes; then the points
-themselves are the samples.
+Chamfer distance is their mean. The distance to a mesh is the exact distance to its surface
+(:func:`~mitremesh.geometry.distance_to_surface`), so identical meshes score 0; measured to
+the other side's samples instead, two independent 100k-sample draws of the same generated
+GT mesh already score 0.0047-0.0055 (band, bumpy, cup), the size of the refinement's whole
+remaining error. Point sets can be given instead of meshes; then the points themselves are
+the samples and the distance to them is the distance to the nearest point.
 
 SSIM follows Wang et al. 2004 with an 11x11 Gaussian window (sigma 1.5) and constants
 ``C1 = (0.01 L)^2``, ``C2 = (0.03 L)^2``. Local statistics are computed with zero padding
@@ -19,7 +23,7 @@ import numpy as np
 from scipy.ndimage import correlate1d
 from scipy.spatial import cKDTree
 
-from .geometry import bbox_diagonal, sample_surface
+from .geometry import bbox_diagonal, distance_to_surface, sample_surface
 from .mesh import Mesh
 
 SSIM_WINDOW = 11
@@ -61,9 +65,32 @@ def surface_points(x, samples: int, seed: int, name: str) -> tuple[np.ndarray, n
     return pts, pts
 
 
-def nearest_distances(pa: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(d_ab (Na,), d_ba (Nb,)): distance of each point of ``pa`` to ``pb`` and back."""
-    return cKDTree(pb).query(pa, k=1)[0], cKDTree(pa).query(pb, k=1)[0]
+def surface_of(x) -> tuple[np.ndarray, np.ndarray] | None:
+    """(positions, faces) of a mesh or ``(positions, faces)`` tuple; None for a point set."""
+    if isinstance(x, Mesh):
+        return x.positions, x.faces
+    if isinstance(x, tuple) and len(x) == 2:
+        return x
+    return None
+
+
+def nearest_distances(
+    pa: np.ndarray, pb: np.ndarray, a=None, b=None, scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(d_ab (Na,), d_ba (Nb,)): distance of each point of ``pa`` to ``b`` and back.
+
+    ``a``/``b`` are what the samples came from: for a mesh (see :func:`surface_of`) the
+    distance is to its surface (its positions times ``scale``, the unit factor the samples
+    were multiplied by), otherwise to the nearest of the other side's points.
+    """
+
+    def dist(p, q, x):
+        surf = surface_of(x)
+        if surf is None:
+            return cKDTree(q).query(p, k=1)[0]
+        return distance_to_surface(p, np.asarray(surf[0], dtype=np.float64) * scale, surf[1])
+
+    return dist(pa, pb, b), dist(pb, pa, a)
 
 
 def capped_mean(
@@ -135,7 +162,7 @@ def chamfer(
             f"chamfer: threshold must be > 0, got {threshold} (the default is 1% of b's "
             "bounding-box diagonal; pass one explicitly for a degenerate b)"
         )
-    d_ab, d_ba = nearest_distances(pa, pb)
+    d_ab, d_ba = nearest_distances(pa, pb, a, b)
     acc, comp = capped_mean(d_ab, cap, cap_mode), capped_mean(d_ba, cap, cap_mode)
     return {
         "accuracy": acc,

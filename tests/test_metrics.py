@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
+import trimesh
 
+from mitremesh.geometry import sample_surface
 from mitremesh.mesh import Mesh
 from mitremesh.metrics import (
     chamfer,
@@ -76,12 +78,29 @@ def test_chamfer_samples_area_weighted():
     assert r["mean"] < 0.004
 
 
+def _tilted() -> Mesh:
+    """The unit square with one corner lifted (distances to z = 0 vary over it)."""
+    p = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0.3], [0, 1, 0]], dtype=float)
+    return Mesh(p, np.array([[0, 1, 2], [0, 2, 3]]))
+
+
 def test_chamfer_mesh_and_tuple_inputs_agree_and_are_seeded():
     m = _square(0.0)
-    r1 = chamfer(m, _square(0.05), samples=2000, seed=1)
-    r2 = chamfer((m.positions, m.faces), _square(0.05), samples=2000, seed=1)
+    r1 = chamfer(m, _tilted(), samples=2000, seed=1)
+    r2 = chamfer((m.positions, m.faces), _tilted(), samples=2000, seed=1)
     assert r1 == r2
-    assert chamfer(m, _square(0.05), samples=2000, seed=2)["mean"] != r1["mean"]
+    assert chamfer(m, _tilted(), samples=2000, seed=2)["mean"] != r1["mean"]
+
+
+def test_chamfer_of_a_mesh_with_itself_is_zero():
+    """Distances go to the other mesh's surface, not to its samples: no sampling floor."""
+    s = trimesh.creation.icosphere(subdivisions=3)
+    m = Mesh(np.asarray(s.vertices), np.asarray(s.faces))
+    assert chamfer(m, m, samples=5000)["mean"] < 1e-12
+    pts = sample_surface(m.positions, m.faces, 5000, seed=7)[0]
+    assert chamfer(pts, m, samples=5000)["accuracy"] < 1e-12  # points on the mesh
+    # two independent draws of points keep the sampling floor (point sets are points)
+    assert chamfer(pts, sample_surface(m.positions, m.faces, 5000, seed=8)[0])["mean"] > 1e-3
 
 
 def test_chamfer_rejects_bad_input():

@@ -73,7 +73,7 @@ def chamfer_scaled(rec, gt, cfg: ChamferConfig | None = None, cameras=None) -> d
         pa, pb, extra = observed_samples(pa, pb, gt, cameras)
     k = unit_factor(cfg, gt_pos)
     thr = cfg.threshold if cfg.threshold is not None else 0.01 * bbox_diagonal(gt_pos) * k
-    d_ab, d_ba = nearest_distances(pa * k, pb * k)  # in the unit
+    d_ab, d_ba = nearest_distances(pa * k, pb * k, rec, gt, scale=k)  # in the unit
     acc = capped_mean(d_ab, cfg.cap, cfg.cap_mode, cfg.squared)
     comp = capped_mean(d_ba, cfg.cap, cfg.cap_mode, cfg.squared)
     return {
