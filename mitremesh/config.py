@@ -282,7 +282,13 @@ class OptimConfig:
             the typical one (what smoothing leaks to surface no view sees) takes a step
             that small instead of a full-size one. 0 = the plain normalization.
         clip: component-wise gradient clip at clip·|m1| (after the first step).
-        color_lr: Adam learning rate of the vertex colours.
+        color_lr: Adam learning rate of the vertex colours. Slow enough that a misplaced
+            colour edge is fixed by moving the surface, not by repainting it: 0.02 -> 0.005
+            (24 views 128², 150 steps, coarse start, exact-distance Chamfer) cup 0.01155 ->
+            0.01012 (its grazing-seen bottom 0.0200 -> 0.0133 mean distance; 0.0025: bottom
+            0.0103 but PSNR -1.0 dB), band 0.00192 and bumpy 0.00137 unchanged, masked PSNR
+            -0.1 / +0.2 / -0.0 dB; good start cup -3.7 % (300 steps) -> -7.5 % (150 steps).
+            Mitsuba's recipe uses the same 0.005.
         color_betas: Adam betas of the colours.
         decay_start: fraction of the iterations after which both learning rates decay
             linearly (1 = no decay); a quiet final phase removes step noise.
@@ -299,7 +305,7 @@ class OptimConfig:
     smooth_gradient: bool = True
     step_floor: float = 0.05
     clip: float = 10.0
-    color_lr: float = 0.02
+    color_lr: float = 0.005
     color_betas: tuple[float, float] = (0.9, 0.99)
     decay_start: float = 0.7
     decay_final: float = 0.1
