@@ -229,7 +229,12 @@ def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: 
         # edges (checked before vertices, which override them)
         edge((vc <= 0) & (d1 >= 0) & (d3 <= 0), d1 / (d1 - d3), a, ab)
         edge((vb <= 0) & (d2 >= 0) & (d6 <= 0), d2 / (d2 - d6), a, ac)
-        edge((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), (d4 - d3) / ((d4 - d3) + (d5 - d6)), b, c - b)
+        edge(
+            (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+            (d4 - d3) / ((d4 - d3) + (d5 - d6)),
+            b,
+            c - b,
+        )
     vert_a, vert_b, vert_c = (d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6)
     out[vert_a], out[vert_b], out[vert_c] = a[vert_a], b[vert_b], c[vert_c]
     bad = ~np.isfinite(out).all(axis=1)  # degenerate triangles: the nearest of the edges
@@ -280,9 +285,11 @@ def distance_to_surface(
         u = (i[keep] + 1.0 / 3.0) / m
         v = (j[keep] + 1.0 / 3.0) / m
         t = tri[fi]
-        pc = t[:, None, 0] + u[None, :, None] * (t[:, None, 1] - t[:, None, 0]) + v[
-            None, :, None
-        ] * (t[:, None, 2] - t[:, None, 0])
+        pc = (
+            t[:, None, 0]
+            + u[None, :, None] * (t[:, None, 1] - t[:, None, 0])
+            + v[None, :, None] * (t[:, None, 2] - t[:, None, 0])
+        )
         piece_face.append(np.repeat(fi, len(u)))
         piece_center.append(pc.reshape(-1, 3))
         radius.append(float(2.0 * r_face[fi].max() / m))  # covers the flipped pieces too
@@ -308,7 +315,9 @@ def distance_to_surface(
         for part in np.array_split(np.arange(len(cand)), max(1, len(cand) // 2_000_000)):
             f = tri[cand[part]]
             q = pts[chunk][owner[part]]
-            d[part] = np.linalg.norm(closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2]) - q, axis=1)
+            d[part] = np.linalg.norm(
+                closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2]) - q, axis=1
+            )
         start = np.concatenate([[0], np.cumsum(lens)[:-1]])
         best[chunk] = np.minimum(best[chunk], np.minimum.reduceat(d, start))
     return best

@@ -1,6 +1,11 @@
 #!/usr/bin/env python
 """Refinement accuracy and speed on the generated scenes.
 
+Chamfer distances are the exact distances from each mesh's 100k area-weighted samples to
+the other mesh's surface (:func:`mitremesh.metrics.chamfer`); measured to the other side's
+samples instead they carried a floor of 0.0047-0.0055 (two draws of the same GT mesh), as
+large as the refined meshes' whole error, so ratios between methods were pulled toward 1.
+
 Sections (each optional):
 
 - ``scenes``: every generated scene: Chamfer (init vs refined), masked PSNR/SSIM on the

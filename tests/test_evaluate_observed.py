@@ -53,7 +53,9 @@ def test_guess_in_the_cavity_does_not_count(hollow_gt, cameras):
     plain = chamfer_scaled(guess, hollow_gt, CFG)
     seen = chamfer_scaled(guess, hollow_gt, CFG, cameras=cameras)
     exact = chamfer_scaled(hollow_gt, hollow_gt, CFG, cameras=cameras)
-    assert plain["chamfer"] == pytest.approx(0.5 * (0.2 * 0.09 / 1.09 + 0.2 * 0.25 / 1.25), rel=0.05)
+    assert plain["chamfer"] == pytest.approx(
+        0.5 * (0.2 * 0.09 / 1.09 + 0.2 * 0.25 / 1.25), rel=0.05
+    )
     assert seen["chamfer"] < 0.5 * plain["chamfer"]
     assert seen["chamfer"] == pytest.approx(exact["chamfer"], abs=0.003)
     assert seen["observed_gt_fraction"] == pytest.approx(0.8, abs=0.03)  # 1 / (1 + 0.25)
