@@ -287,7 +287,7 @@ class OptimConfig:
             (24 views 128², 150 steps, coarse start, exact-distance Chamfer) cup 0.01155 ->
             0.01012 (its grazing-seen bottom 0.0200 -> 0.0133 mean distance; 0.0025: bottom
             0.0103 but PSNR -1.0 dB), band 0.00192 and bumpy 0.00137 unchanged, masked PSNR
-            -0.1 / +0.2 / -0.0 dB; good start cup -3.7 % (300 steps) -> -7.5 % (150 steps).
+            -0.1 / +0.2 / -0.0 dB; good start cup (300 steps) -3.7 % -> -6.2 %.
             Mitsuba's recipe uses the same 0.005.
         color_betas: Adam betas of the colours.
         decay_start: fraction of the iterations after which both learning rates decay
