@@ -257,7 +257,7 @@ def _closest_on_segment(p, s, e):
 
 
 def distance_to_surface(
-    points: np.ndarray, positions: np.ndarray, faces: np.ndarray, k: int = 16
+    points: np.ndarray, positions: np.ndarray, faces: np.ndarray, k: int = 4
 ) -> np.ndarray:
     """(N,) exact Euclidean distance of each point to the triangle mesh's surface.
 
@@ -266,7 +266,8 @@ def distance_to_surface(
     candidates of a point are the faces of its ``k`` nearest piece centroids. A point whose
     best distance could still be beaten by a face further out (best > k-th centroid
     distance − the largest piece radius) is searched again over every piece centroid
-    within best + that radius, so the result is exact.
+    within best + that radius, so the result is exact. ``k`` only trades the two passes:
+    100k samples against the 40k-face band GT took 2.7 s with k = 4 and 4.0 s with 16.
     """
     pts = np.asarray(points, dtype=np.float64)
     pos = np.asarray(positions, dtype=np.float64)
