@@ -277,8 +277,8 @@ def distance_to_surface(
     r_face = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
     r_ref = max(2.0 * float(np.median(r_face)), 1e-12)
     n = np.clip(np.ceil(r_face / r_ref), 1, 64).astype(np.int64)
-    piece_face, piece_center, radius = [np.arange(len(faces))], [centroid], [0.0]
-    radius[0] = float(r_face[n == 1].max(initial=0.0))
+    piece_face, piece_center = [np.arange(len(faces))], [centroid]
+    radius = [float(r_face[n == 1].max(initial=0.0))]
     for m in np.unique(n[n > 1]):  # faces split into m² pieces each
         fi = np.flatnonzero(n == m)
         i, j = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
@@ -314,23 +314,22 @@ def distance_to_surface(
         owner = np.repeat(np.arange(len(chunk)), lens)
         d = np.empty(len(cand))
         for part in np.array_split(np.arange(len(cand)), max(1, len(cand) // 2_000_000)):
-            f = tri[cand[part]]
-            q = pts[chunk][owner[part]]
-            d[part] = np.linalg.norm(
-                closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2]) - q, axis=1
-            )
+            d[part] = _pair_distances(pts[chunk][owner[part]], tri[cand[part]])
         start = np.concatenate([[0], np.cumsum(lens)[:-1]])
         best[chunk] = np.minimum(best[chunk], np.minimum.reduceat(d, start))
     return best
 
 
+def _pair_distances(q: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(N,) distance of each point ``q[i]`` to triangle ``f[i]`` ((N, 3, 3) corners)."""
+    return np.linalg.norm(closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2]) - q, axis=1)
+
+
 def _min_distance(p: np.ndarray, tri: np.ndarray, cand: np.ndarray) -> np.ndarray:
     """(N,) distance of each point ``p[i]`` to the nearest of its faces ``cand[i]`` (N, k)."""
     k = cand.shape[1]
-    q = np.repeat(p, k, axis=0)
-    f = tri[cand.ravel()]
-    near = closest_points_on_triangles(q, f[:, 0], f[:, 1], f[:, 2])
-    return np.linalg.norm(near - q, axis=1).reshape(len(p), k).min(axis=1)
+    d = _pair_distances(np.repeat(p, k, axis=0), tri[cand.ravel()])
+    return d.reshape(len(p), k).min(axis=1)
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:

@@ -35,6 +35,15 @@ SSIM_SIGMA = 1.5
 # ---------------------------------------------------------------------------------------
 
 
+def surface_of(x) -> tuple[np.ndarray, np.ndarray] | None:
+    """(positions, faces) of a mesh or ``(positions, faces)`` tuple; None for a point set."""
+    if isinstance(x, Mesh):
+        return x.positions, x.faces
+    if isinstance(x, tuple) and len(x) == 2:
+        return x
+    return None
+
+
 def surface_points(x, samples: int, seed: int, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Samples and reference positions of a surface, for Chamfer distances.
 
@@ -47,8 +56,9 @@ def surface_points(x, samples: int, seed: int, name: str) -> tuple[np.ndarray, n
     Returns:
         (samples (N, 3) float64, reference positions (V, 3): the vertices or the points).
     """
-    if isinstance(x, Mesh) or (isinstance(x, tuple) and len(x) == 2):
-        pos, faces = (x.positions, x.faces) if isinstance(x, Mesh) else x
+    surf = surface_of(x)
+    if surf is not None:
+        pos, faces = surf
         pos = np.asarray(pos, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)
         if len(faces) == 0:
@@ -63,15 +73,6 @@ def surface_points(x, samples: int, seed: int, name: str) -> tuple[np.ndarray, n
     if not np.isfinite(pts).all():
         raise ValueError(f"chamfer: {name} contains NaN or inf points")
     return pts, pts
-
-
-def surface_of(x) -> tuple[np.ndarray, np.ndarray] | None:
-    """(positions, faces) of a mesh or ``(positions, faces)`` tuple; None for a point set."""
-    if isinstance(x, Mesh):
-        return x.positions, x.faces
-    if isinstance(x, tuple) and len(x) == 2:
-        return x
-    return None
 
 
 def nearest_distances(
