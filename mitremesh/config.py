@@ -281,7 +281,31 @@ class OptimConfig:
             median RMS gradient over the vertices: a vertex whose gradient is far below
             the typical one (what smoothing leaks to surface no view sees) takes a step
             that small instead of a full-size one. 0 = the plain normalization.
+        extend_unseen: the vertices no training view sees (visibility redone at each
+            remesh) move with the seen surface around them: their step is the harmonic
+            extension of their seen neighbours' steps
+            (:class:`mitremesh.optimize.smoothing.HarmonicExtension`) plus ``unseen_own``
+            times their own step normalized by the median RMS gradient of all vertices
+            (their own gradient is the regularizers' and what the smoothing leaks). Off,
+            the per-vertex normalization turns those small forces into full-size steps
+            and the unseen part drifts. 24 views 128², coarse start (one run each, without
+            ``position_ema``): cup (13 % of its initial vertices unseen) 150 steps Chamfer
+            0.01006 -> 0.00821, 300 steps 0.0124 -> 0.00845; band (1.8 % unseen) 0.00191
+            -> 0.00195, bumpy 0.00137 both ways (``unseen_own`` 0); good start cup 150 steps -6.1 % -> -6.9 %
+            (observed surface -10.0 % -> -11.3 %). Redoing the visibility at each remesh
+            matters: with the initial mesh's, band 0.00204 vs 0.00197 and cup 0.00792 vs 0.00730
+            (``unseen_own`` 0).
+        unseen_own: that fraction, >= 0. 0 (pure extension: the unseen part keeps its
+            shape) measured cup coarse 0.00730 but good start -2.9 %, as TSDF bowls
+            closing unseen cavities are no longer smoothed; 0.03: 0.00791 / -4.7 %;
+            0.3: 0.00859 / -5.2 %.
         clip: component-wise gradient clip at clip·|m1| (after the first step).
+        position_ema: factor β of the exponential moving average of the positions over
+            the final learning-rate decay; the run returns that average (0 = the last
+            iterate). It averages out the step noise that remains at the end: 24 views
+            128², 150 steps, coarse start, band Chamfer 0.00195 -> 0.00182, bumpy 0.00137
+            -> 0.00132, cup 0.00821 -> 0.00814, masked PSNR within 0.1 dB; good start cup
+            -6.9 % -> -6.5 %. 0.97 gave band 0.00183.
         color_lr: Adam learning rate of the vertex colours. Slow enough that a misplaced
             colour edge is fixed by moving the surface, not by repainting it: 0.02 -> 0.005
             (24 views 128², 150 steps, coarse start, exact-distance Chamfer) cup 0.01155 ->
@@ -304,11 +328,20 @@ class OptimConfig:
     smooth_lambda: float = 10.0
     smooth_gradient: bool = True
     step_floor: float = 0.05
+    extend_unseen: bool = True
+    unseen_own: float = 0.1
+    position_ema: float = 0.9
     clip: float = 10.0
     color_lr: float = 0.005
     color_betas: tuple[float, float] = (0.9, 0.99)
     decay_start: float = 0.7
     decay_final: float = 0.1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.unseen_own, int | float) and self.unseen_own < 0:
+            raise ConfigError(f"unseen_own: expected >= 0, got {self.unseen_own}")
+        if isinstance(self.position_ema, int | float) and not 0 <= self.position_ema < 1:
+            raise ConfigError(f"position_ema: expected 0 <= value < 1, got {self.position_ema}")
 
 
 @dataclasses.dataclass

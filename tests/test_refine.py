@@ -329,3 +329,61 @@ def test_vertices_no_view_sees_keep_their_initial_colours(loaded, caplog):
     before, after = res.initial.attrs["color"], res.mesh.attrs["color"]
     np.testing.assert_array_equal(after[unseen], before[unseen])
     assert np.abs(after[~unseen] - before[~unseen]).max() > 0
+
+
+@pytest.mark.parametrize("extend", [True, False])
+def test_vertices_no_view_sees_move_with_their_seen_neighbours(loaded, extend):
+    """With two training views the unseen part of the band takes the harmonic extension of
+    the seen part's motion (graph Laplace equation on its displacement); without the
+    extension it follows its own (regularizer) gradient and the equation does not hold."""
+    import dataclasses
+
+    from mitremesh.geometry import adjacency
+    from mitremesh.optimize.refine import VIEWS_SEEN, refine
+
+    cap, init, _, renderer = loaded
+    few = dataclasses.replace(cap, train_ids=list(cap.train_ids[:2]))
+    cfg = _small_cfg(6)
+    cfg.remesh_every = 0
+    cfg.loss.w_geo = 0.0
+    cfg.optim.extend_unseen = extend
+    cfg.optim.unseen_own = 0.0
+    cfg.optim.position_ema = 0.0
+    res = refine(few, init, cfg, progress=False, renderer=renderer)
+    free = res.mesh.attrs[VIEWS_SEEN][:, 0] <= 0
+    assert 0 < free.sum() < init.V
+    d = res.mesh.positions - res.initial.positions
+    a = adjacency(init.V, init.faces)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    residual = np.abs(deg[free, None] * d[free] - (a @ d)[free]).max()
+    scale = np.abs(d[~free]).max()
+    assert scale > 0
+    if extend:
+        assert residual < 1e-5 * scale, (residual, scale)
+    else:
+        assert residual > 1e-3 * scale, (residual, scale)
+
+
+def test_position_average_of_the_final_phase():
+    """The returned positions are the EMA of the iterates of the decayed steps."""
+    from mitremesh.mesh import Mesh
+    from mitremesh.optimize.optimizer import POSITION_EMA, AdaptiveOptimizer
+
+    cfg = config.OptimConfig(position_ema=0.5, decay_start=0.5)
+    opt = AdaptiveOptimizer(cfg, total_steps=4)
+    mesh = Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+    expect = None
+    for step in range(1, 5):
+        opt.advance()
+        mesh.positions = np.full((3, 3), float(step))
+        opt.average_positions(mesh)
+        if step <= 2:  # lr factor 1 until half of the steps
+            assert POSITION_EMA not in mesh.attrs
+        else:
+            expect = float(step) if expect is None else 0.5 * expect + 0.5 * step
+            np.testing.assert_allclose(mesh.attrs[POSITION_EMA], expect)
+    assert expect == 3.5
+    with pytest.raises(ConfigError, match="position_ema"):
+        config.OptimConfig(position_ema=1.0)
+    with pytest.raises(ConfigError, match="unseen_own"):
+        config.OptimConfig(unseen_own=-1.0)

@@ -131,3 +131,38 @@ def test_step_floor_keeps_the_smoothed_gradients_leak_from_becoming_full_steps()
     assert plain > 0.4  # without the floor the deep cap moves almost half as far
     assert floored < 0.75 * plain
     assert seen_floored > 0.9 * seen_plain  # where the gradient is, nothing changes much
+
+
+def test_harmonic_extension_interpolates_the_seen_steps():
+    """Free vertices take a smooth interpolation of their seen neighbours' steps: seen rows
+    unchanged, a rigid translation carried over exactly, values inside the boundary's range
+    (discrete maximum principle), a region with no seen vertex held still."""
+    from mitremesh.optimize.smoothing import HarmonicExtension
+
+    v, f = _sphere(3)
+    free = v[:, 2] > 0.3  # a cap no view sees
+    ext = HarmonicExtension(len(v), f, free)
+    rng = np.random.default_rng(0)
+    step = rng.normal(size=(len(v), 3))
+    out = ext(step)
+    np.testing.assert_array_equal(out[~free], step[~free])
+    assert not np.allclose(out[free], step[free])
+    lo, hi = step[~free].min(axis=0), step[~free].max(axis=0)
+    assert np.all(out[free] >= lo - 1e-9) and np.all(out[free] <= hi + 1e-9)
+    shift = np.tile([0.1, -0.2, 0.3], (len(v), 1))
+    np.testing.assert_allclose(ext(shift), shift, rtol=1e-5)
+    # the free vertices' values satisfy the graph Laplace equation
+    from mitremesh.geometry import adjacency
+
+    a = adjacency(len(v), f)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    residual = deg[free, None] * out[free] - (a @ out)[free]
+    assert np.abs(residual).max() < 1e-4 * np.abs(out).max()
+    # a second sphere with no seen vertex: its steps are zero
+    f2 = np.concatenate([f, f + len(v)])
+    free2 = np.concatenate([free, np.ones(len(v), bool)])
+    out2 = HarmonicExtension(2 * len(v), f2, free2)(np.concatenate([step, step]))
+    np.testing.assert_allclose(out2[: len(v)], out, atol=1e-9)
+    assert np.abs(out2[len(v) :]).max() < 1e-4
+    with pytest.raises(ValueError, match="free"):
+        HarmonicExtension(len(v), f, free[:-1])

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 
 from ..config import OptimConfig
 from ..mesh import Mesh
-from .smoothing import LaplacianSmoother
+from .smoothing import HarmonicExtension, LaplacianSmoother
 
 log = logging.getLogger(__name__)
 
@@ -24,6 +24,9 @@ log = logging.getLogger(__name__)
 GRADIENT_TOL = 0.3
 
 STATE = {"m1": 3, "m2": 1, "nu": 1, "c_m1": 3, "c_m2": 3}
+
+#: per-vertex column: the exponential moving average of the positions in the final phase.
+POSITION_EMA = "pos_ema"
 
 
 def init_state(mesh: Mesh, ref_len: float) -> None:
@@ -100,6 +103,7 @@ class AdaptiveOptimizer:
         grad: np.ndarray,
         lap: sp.csr_matrix,
         smoother: LaplacianSmoother | None = None,
+        extension: HarmonicExtension | None = None,
     ) -> None:
         """Adaptive step of positions from the loss gradient ``grad`` (V, 3).
 
@@ -112,7 +116,10 @@ class AdaptiveOptimizer:
         step S·Δu). Smoothing the gradient leaks a small share of it to vertices no view
         sees, which a plain per-vertex normalization would turn into full-size steps; the
         normalization's floor ``cfg.step_floor`` (a fraction of the median RMS gradient)
-        keeps those steps as small as their gradient.
+        keeps those steps as small as their gradient. With an ``extension`` the steps of
+        the vertices no view sees are then replaced by the harmonic extension of the
+        others' (they move with the seen surface around them) plus ``cfg.unseen_own``
+        times their own step normalized by the median RMS gradient instead of their own.
         """
         cfg = self.cfg
         b1, b2 = cfg.betas
@@ -138,7 +145,25 @@ class AdaptiveOptimizer:
         step = mesh.attrs["ref_len"] * velocity
         if smoother is not None:
             step = smoother.solve(step)
+        if extension is not None:
+            free = extension.free
+            own = mesh.attrs["ref_len"][free] * m1h[free] / max(float(np.median(rms)), 1e-8)
+            step = extension(step)
+            step[free] += cfg.unseen_own * own
         mesh.positions -= self._lr() * step
+
+    def average_positions(self, mesh: Mesh) -> None:
+        """Update the moving average ``mesh.attrs[POSITION_EMA]`` of the positions with
+        factor ``cfg.position_ema`` during the final learning-rate decay (started at the
+        first decayed step; carried through remeshing like any column)."""
+        beta = self.cfg.position_ema
+        if not (beta > 0 and self.decay() < 1):
+            return
+        if POSITION_EMA not in mesh.attrs:
+            mesh.set_attr(POSITION_EMA, mesh.positions.copy())
+            return
+        ema = mesh.attrs[POSITION_EMA]
+        ema[:] = beta * ema + (1 - beta) * mesh.positions
 
     def step_colors(self, mesh: Mesh, grad: np.ndarray) -> None:
         """Adam step of ``mesh.attrs['color']`` from ``grad`` (V, 3), clamped to [0, 1]."""

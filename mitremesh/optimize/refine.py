@@ -25,15 +25,16 @@ from ..render.renderer import MeshRenderer
 from .checkpoint import load_checkpoint, save_checkpoint
 from .interrupt import DeferInterrupt
 from .losses import masked_l1, rgb_loss
-from .optimizer import AdaptiveOptimizer, init_state
+from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
 from .report import capture_background
-from .smoothing import LaplacianSmoother
+from .smoothing import HarmonicExtension, LaplacianSmoother
 from .views import (
     density_maps,
     estimate_colors,
     render_pseudo_gt,
     vertex_texture_density,
+    view_counts,
     view_coverage,
 )
 
@@ -153,6 +154,7 @@ class _Run:
     opt: AdaptiveOptimizer | None = None
     reg: Regularizer | None = None
     smoother: LaplacianSmoother | None = None
+    extension: HarmonicExtension | None = None
     stats: dict = field(default_factory=dict)
     done: int = 0
     call_index: int = 0
@@ -262,6 +264,10 @@ def _topology_changed(run: _Run, resumed: bool = False) -> None:
             state.set_attr(SMOOTH_NORMALS, vertex_normals(state.positions, state.faces))
         normals = state.attrs[SMOOTH_NORMALS]
         run.smoother = LaplacianSmoother(state.V, state.faces, lam, normals=normals)
+    run.extension = None
+    seen = state.attrs.get(VIEWS_SEEN)
+    if run.cfg.optim.extend_unseen and seen is not None:
+        run.extension = HarmonicExtension(state.V, state.faces, seen[:, 0] <= 0)
 
 
 def _update_density(run: _Run) -> None:
@@ -363,7 +369,8 @@ def _commit(run: _Run, d_pos: np.ndarray, d_col: np.ndarray, terms: dict) -> Non
             terms["reg"] = cfg.loss.w_reg * r_val
             d_pos = d_pos + cfg.loss.w_reg * r_grad
         if cfg.optimize_positions:
-            run.opt.step_positions(state, d_pos, run.reg.lap, run.smoother)
+            run.opt.step_positions(state, d_pos, run.reg.lap, run.smoother, run.extension)
+            run.opt.average_positions(state)
         if cfg.optimize_colors:
             seen = state.attrs.get(VIEWS_SEEN)  # absent in checkpoints of older versions
             if seen is not None:
@@ -385,11 +392,24 @@ def _remesh_phase(run: _Run) -> None:
         run.opt.update_ref_len(run.state, run.lo_lim, run.hi_lim)
         run.state, report = remesh(run.state, cfg.remesh, call_index=run.call_index)
         run.call_index += 1
+        if cfg.optim.extend_unseen:
+            _update_seen(run)
         _topology_changed(run)
     run.stats["remesh"].append({"step": done, **report.counts()})
     run.stats["vertices"].append([done, run.state.V])
     if run.use_density and cfg.density_every > 0 and run.call_index % cfg.density_every == 0:
         _update_density(run)
+
+
+def _update_seen(run: _Run) -> None:
+    """Redo ``VIEWS_SEEN`` on the current mesh (surface that came into view moves freely)."""
+    state = run.state
+    with run.timer("visibility"):
+        run.renderer.set_mesh(
+            state.positions, state.faces, state.attrs["color"], requires_grad=False
+        )
+        _, seen = view_counts(run.renderer, run.capture, run.train_ids, state)
+    state.set_attr(VIEWS_SEEN, seen[:, None].astype(np.float64))
 
 
 def _checkpoint(run: _Run) -> None:
@@ -407,6 +427,8 @@ def _checkpoint(run: _Run) -> None:
 def _finish(run: _Run) -> RefineResult:
     """Statistics of the whole run (all resumed segments) and the final checkpoint."""
     state, stats = run.state, run.stats
+    if POSITION_EMA in state.attrs:  # the result is the average of the final phase
+        state.positions = state.attrs.pop(POSITION_EMA).copy()
     stats["vertices"].append([run.cfg.iterations, state.V])
     stats["seconds"] = dict(run.timer.seconds)
     stats["seconds"]["total"] = run.timer.total()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..geometry import adjacency, row_products
 
@@ -111,3 +112,54 @@ class LaplacianSmoother:
             rr = rr_new
         self.iterations = it
         return np.ascontiguousarray((y * scale).T, dtype=np.float64)
+
+
+class HarmonicExtension:
+    """Steps of the vertices no view constrains, interpolated from their neighbours' steps.
+
+    Where no training view sees the surface, the only forces on a vertex are the
+    regularizers and what the smoothing leaks from seen neighbours; the per-vertex step
+    normalization turns them into steps of the usual size, and the unseen part drifts
+    (the TSDF bowl closing the cup's cavity moved ~0.02 further from the floor from step
+    150 to 300), while holding those vertices still turns them into spikes among moving
+    neighbours. The harmonic extension moves them with the seen surface instead: their
+    step solves the graph Laplace equation L_ff s_f = A_fs s_s with the seen vertices' steps
+    as the boundary condition, a smooth interpolation of the motion around them. A
+    connected region with no seen vertex stays where it is.
+
+    Args:
+        num_vertices: V.
+        faces: (F, 3) int faces of the current topology.
+        free: (V,) bool, True for the vertices whose step is replaced.
+    """
+
+    #: diagonal shift of L_ff (degrees are >= 1): makes regions without a seen neighbour
+    #: non-singular (their step is 0) and leaves the others' steps within ~1e-7 relative.
+    SHIFT = 1e-8
+
+    def __init__(self, num_vertices: int, faces: np.ndarray, free: np.ndarray):
+        free = np.asarray(free, dtype=bool)
+        if free.shape != (num_vertices,):
+            raise ValueError(
+                f"HarmonicExtension: free must have shape ({num_vertices},), got {free.shape}"
+            )
+        self.free = np.flatnonzero(free)
+        self.fixed = np.flatnonzero(~free)
+        self._solve = None
+        if len(self.free) == 0:
+            return
+        adj = adjacency(num_vertices, faces).tocsr()
+        deg = np.asarray(adj.sum(axis=1)).ravel()
+        a_ff = adj[self.free][:, self.free]
+        self.coupling = adj[self.free][:, self.fixed].tocsr()  # A_fs
+        l_ff = sp.diags(deg[self.free] + self.SHIFT) - a_ff
+        self._solve = spla.factorized(l_ff.tocsc())
+
+    def __call__(self, step: np.ndarray) -> np.ndarray:
+        """``step`` (V, k) with the free rows replaced by the extension of the others."""
+        if self._solve is None:
+            return step
+        out = np.array(step, dtype=np.float64, copy=True)
+        rhs = self.coupling @ out[self.fixed]
+        out[self.free] = np.column_stack([self._solve(rhs[:, c]) for c in range(out.shape[1])])
+        return out
