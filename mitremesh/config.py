@@ -354,6 +354,13 @@ class RefineConfig:
             128² band scene (300 steps) 4 views gave Chamfer 0.0089 and held-out PSNR
             30.5 dB against 0.0137 and 28.6 dB with 1 view, for 1.4x the time.
         remesh_every: steps between remesh calls (k); 0 disables remeshing.
+        remesh_in_decay: also remesh during the final learning-rate decay
+            (``optim.decay_start``). Off, the last phase refines a fixed topology: a vertex
+            a late split or collapse puts off the surface has time to return, and the
+            phase's position average (``optim.position_ema``) spans one topology. 24 views
+            128², 150 steps, coarse start, one run each: band Chamfer 0.00182 -> 0.00180,
+            bumpy 0.00132 -> 0.00131, cup 0.00814 -> 0.00804, good start cup -6.5 % ->
+            -6.6 %, with 30 % fewer remesh calls.
         edge_limits: (min, max) reference edge length as fractions of the initial mesh's
             bounding-box diagonal.
         init_edge: initial reference edge length as a fraction of the diagonal (0 = the
@@ -383,6 +390,7 @@ class RefineConfig:
     iterations: int = 300
     views_per_step: int = 4
     remesh_every: int = 10
+    remesh_in_decay: bool = False
     edge_limits: tuple[float, float] = (0.004, 0.04)
     init_edge: float = 0.0
     min_edge_pixels: float = 2.0

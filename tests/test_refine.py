@@ -387,3 +387,16 @@ def test_position_average_of_the_final_phase():
         config.OptimConfig(position_ema=1.0)
     with pytest.raises(ConfigError, match="unseen_own"):
         config.OptimConfig(unseen_own=-1.0)
+
+
+@pytest.mark.parametrize("in_decay, steps", [(False, [4, 8]), (True, [4, 8, 12])])
+def test_no_remeshing_during_the_final_decay_unless_asked(loaded, in_decay, steps):
+    from mitremesh.optimize.refine import refine
+
+    cap, init, _, renderer = loaded
+    cfg = _small_cfg(16)
+    cfg.remesh_every = 4
+    cfg.optim.decay_start = 0.5
+    cfg.remesh_in_decay = in_decay
+    res = refine(cap, init, cfg, progress=False, renderer=renderer)
+    assert [r["step"] for r in res.stats["remesh"]] == steps

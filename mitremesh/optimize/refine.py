@@ -388,6 +388,8 @@ def _remesh_phase(run: _Run) -> None:
         return
     if done % cfg.remesh_every != 0 or done >= cfg.iterations:
         return
+    if not cfg.remesh_in_decay and run.opt.decay() < 1:
+        return
     with run.timer("remesh"):
         run.opt.update_ref_len(run.state, run.lo_lim, run.hi_lim)
         run.state, report = remesh(run.state, cfg.remesh, call_index=run.call_index)
