@@ -291,10 +291,10 @@ class OptimConfig:
             and the unseen part drifts. 24 views 128², coarse start (one run each, without
             ``position_ema``): cup (13 % of its initial vertices unseen) 150 steps Chamfer
             0.01006 -> 0.00821, 300 steps 0.0124 -> 0.00845; band (1.8 % unseen) 0.00191
-            -> 0.00195, bumpy 0.00137 both ways (``unseen_own`` 0); good start cup 150 steps -6.1 % -> -6.9 %
-            (observed surface -10.0 % -> -11.3 %). Redoing the visibility at each remesh
-            matters: with the initial mesh's, band 0.00204 vs 0.00197 and cup 0.00792 vs 0.00730
-            (``unseen_own`` 0).
+            -> 0.00195, bumpy 0.00137 both ways (``unseen_own`` 0); good start cup 150
+            steps -6.1 % -> -6.9 % (observed surface -10.0 % -> -11.3 %). Redoing the
+            visibility at each remesh matters: with the initial mesh's, band 0.00204 vs
+            0.00197 and cup 0.00792 vs 0.00730 (``unseen_own`` 0).
         unseen_own: that fraction, >= 0. 0 (pure extension: the unseen part keeps its
             shape) measured cup coarse 0.00730 but good start -2.9 %, as TSDF bowls
             closing unseen cavities are no longer smoothed; 0.03: 0.00791 / -4.7 %;

@@ -139,7 +139,8 @@ class AdaptiveOptimizer:
         m1h = m1 / (1 - b1**t)
         m2h = m2 / (1 - b2**t)
         rms = np.sqrt(m2h)
-        floor = cfg.step_floor * float(np.median(rms)) if cfg.step_floor > 0 else 0.0
+        median_rms = float(np.median(rms))
+        floor = cfg.step_floor * median_rms if cfg.step_floor > 0 else 0.0
         velocity = m1h / (rms + max(floor, 1e-8))
         nu[:] = np.linalg.norm(velocity, axis=1, keepdims=True)
         step = mesh.attrs["ref_len"] * velocity
@@ -147,7 +148,7 @@ class AdaptiveOptimizer:
             step = smoother.solve(step)
         if extension is not None:
             free = extension.free
-            own = mesh.attrs["ref_len"][free] * m1h[free] / max(float(np.median(rms)), 1e-8)
+            own = mesh.attrs["ref_len"][free] * m1h[free] / max(median_rms, 1e-8)
             step = extension(step)
             step[free] += cfg.unseen_own * own
         mesh.positions -= self._lr() * step

@@ -33,8 +33,8 @@ from .views import (
     density_maps,
     estimate_colors,
     render_pseudo_gt,
+    seen_counts,
     vertex_texture_density,
-    view_counts,
     view_coverage,
 )
 
@@ -407,10 +407,7 @@ def _update_seen(run: _Run) -> None:
     """Redo ``VIEWS_SEEN`` on the current mesh (surface that came into view moves freely)."""
     state = run.state
     with run.timer("visibility"):
-        run.renderer.set_mesh(
-            state.positions, state.faces, state.attrs["color"], requires_grad=False
-        )
-        _, seen = view_counts(run.renderer, run.capture, run.train_ids, state)
+        seen = seen_counts(run.renderer, run.capture, run.train_ids, state)
     state.set_attr(VIEWS_SEEN, seen[:, None].astype(np.float64))
 
 

@@ -61,21 +61,25 @@ def view_counts(
     )
 
 
-def view_coverage(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> tuple[np.ndarray, dict]:
-    """How many of the views ``view_ids`` see each vertex of ``mesh`` (one visibility rule).
+def seen_counts(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> np.ndarray:
+    """(V,) int64: how many of the views ``view_ids`` see each vertex of ``mesh`` (one
+    visibility rule); loads ``mesh`` into the renderer (primal only)."""
+    grey = np.full((mesh.V, 3), 0.5)
+    renderer.set_mesh(
+        mesh.positions, mesh.faces, mesh.attrs.get("color", grey), requires_grad=False
+    )
+    return view_counts(renderer, capture, view_ids, mesh)[1]
 
-    Loads ``mesh`` into the renderer (primal only) and warns when some vertices are seen
-    by no view: the photos cannot constrain their colours.
+
+def view_coverage(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> tuple[np.ndarray, dict]:
+    """:func:`seen_counts` plus a warning when some vertices are seen by no view: the
+    photos cannot constrain their colours.
 
     Returns:
         seen: (V,) int64 view count per vertex;
         summary: :func:`mitremesh.render.photo_colors.coverage` of ``seen`` (JSON-ready).
     """
-    grey = np.full((mesh.V, 3), 0.5)
-    renderer.set_mesh(
-        mesh.positions, mesh.faces, mesh.attrs.get("color", grey), requires_grad=False
-    )
-    _, seen = view_counts(renderer, capture, view_ids, mesh)
+    seen = seen_counts(renderer, capture, view_ids, mesh)
     summary = coverage(seen)
     if summary["unseen"]:
         log.warning(
