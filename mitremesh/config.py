@@ -234,6 +234,15 @@ class LossConfig:
         rgb_mask_erode: pixels by which the mask is eroded for the photometric loss, so
             anti-aliased silhouette pixels (darkened by the background) do not pull the
             colours of grazing surfaces dark; the silhouette itself is fitted by w_mask.
+        geo_trust_px: the pseudo-GT maps are the initial mesh's own, so their weight is
+            w_geo / (1 + (e / geo_trust_px)²), e the initial mesh's median silhouette error
+            against the masks in pixels (:func:`mitremesh.optimize.views.pseudo_gt_trust`;
+            logged and in stats.json as ``pseudo_gt``); 0 (or no masks) keeps w_geo.
+            A coarse mesh's depth held the surface at its errors: 24 views 128², 150 steps,
+            coarse start (e 1.3-2.0 px), the pseudo-GT weight at 0.13-0.25 of w_geo gave
+            band Chamfer 0.00172 -> 0.00114 and cup 0.00792 -> 0.00700, while a good start
+            (e 0.24-0.29 px, the GT mesh's own 0.23-0.26) needs it: without it the good band
+            reached 0.00136 instead of 0.00102 and the good cup got worse than its start.
     """
 
     w_rgb: float = 3.0
@@ -243,6 +252,12 @@ class LossConfig:
     ssim_weight: float = 0.2
     w_normal_consistency: float = 1.0
     rgb_mask_erode: int = 1
+    geo_trust_px: tuple[float, float] = (0.5, 1.5)
+
+    def __post_init__(self) -> None:
+        t = self.geo_trust_px
+        if isinstance(t, tuple) and (len(t) != 2 or any(not v >= 0 for v in t)):
+            raise ConfigError(f"geo_trust_px: expected (depth, normal) >= 0, got {t}")
 
 
 @dataclasses.dataclass

@@ -32,6 +32,8 @@ from .smoothing import HarmonicExtension, LaplacianSmoother
 from .views import (
     density_maps,
     estimate_colors,
+    initial_silhouette_error,
+    pseudo_gt_trust,
     render_pseudo_gt,
     seen_counts,
     vertex_texture_density,
@@ -155,6 +157,8 @@ class _Run:
     reg: Regularizer | None = None
     smoother: LaplacianSmoother | None = None
     extension: HarmonicExtension | None = None
+    w_geo: tuple = (0.0, 0.0)  # pseudo-GT depth and normal weights: w_geo times the trust
+    pseudo_gt: dict = field(default_factory=dict)  # its silhouette error and trust (stats)
     stats: dict = field(default_factory=dict)
     done: int = 0
     call_index: int = 0
@@ -206,6 +210,8 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         lo_lim, hi_lim = limits["lo"], limits["hi"]
         use_geo = cfg.loss.w_geo > 0
         pseudo = render_pseudo_gt(renderer, initial, train_ids, cfg.render.spp) if use_geo else {}
+        masks = {i: capture.views[i].mask for i in train_ids}
+        sil_px = initial_silhouette_error(pseudo, masks)
         use_density = cfg.remesh.use_density and cfg.remesh_every > 0 and cfg.optimize_positions
         dmaps = density_maps(capture, train_ids) if use_density else {}
     ckpt_path = Path(out_dir) / CHECKPOINT if out_dir is not None else None
@@ -213,7 +219,21 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     run = _Run(*fields, background=background, timer=timer, ckpt_path=ckpt_path, edge_limits=limits)
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
     run.images = {i: background.photo(capture.views[i]) for i in train_ids}
-    run.masks = {i: capture.views[i].mask for i in train_ids}
+    run.masks = masks
+    run.w_geo = tuple(cfg.loss.w_geo * pseudo_gt_trust(sil_px, h) for h in cfg.loss.geo_trust_px)
+    run.pseudo_gt = {
+        "silhouette_error_px": sil_px,
+        "w_depth": run.w_geo[0],
+        "w_normal": run.w_geo[1],
+    }
+    if use_geo:
+        log.info(
+            "pseudo-GT weights: depth %.3g, normal %.3g (w_geo %.3g; initial silhouette "
+            "error %s px)",
+            *run.w_geo,
+            cfg.loss.w_geo,
+            "n/a" if sil_px is None else f"{sil_px:.2f}",
+        )
     run.rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in run.masks.items()}
     run.nonfinite_start = tuple(renderer.scene.nonfinite_rows)
     run.seen, run.coverage = seen, cover
@@ -343,6 +363,7 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
                 terms,
                 len(views),
                 run.background.image(v),
+                w_geo=run.w_geo,
             )
         with timer("backward"):
             renderer.backward(v, grads, seed=seed)
@@ -445,6 +466,7 @@ def _finish(run: _Run) -> RefineResult:
     prev = stats.get("nonfinite_gradient_rows", {})  # earlier segments of a resumed run
     stats["nonfinite_gradient_rows"] = {k: v + int(prev.get(k, 0)) for k, v in counts.items()}
     stats["background"] = run.background.summary()
+    stats["pseudo_gt"] = run.pseudo_gt
     _checkpoint(run)
     return RefineResult(mesh=state, initial=run.initial, stats=stats, background=run.background)
 
@@ -517,9 +539,23 @@ def erode(mask, pixels: int):
 
 
 def _image_losses(
-    out, image, mask, rgb_mask, pgt, cfg: RefineConfig, diag, terms, nviews, bg_image=None
+    out,
+    image,
+    mask,
+    rgb_mask,
+    pgt,
+    cfg: RefineConfig,
+    diag,
+    terms,
+    nviews,
+    bg_image=None,
+    w_geo: tuple[float, float] | None = None,
 ):
     """Losses of one rendered view; returns the image-space gradients by channel.
+
+    ``w_geo`` holds the weights of the pseudo-GT depth and normal terms (default
+    ``cfg.loss.w_geo`` both; the run passes it times
+    :func:`mitremesh.optimize.views.pseudo_gt_trust`).
 
     ``bg_image`` (H, W, 3) is a per-pixel background: the render (made over black) is
     composited onto it here, and the gradient reaches alpha as -Σ_c dL/drgb_c·B_c.
@@ -543,11 +579,12 @@ def _image_losses(
         val, g = masked_l1(out["alpha"], target, np.ones_like(target, dtype=bool))
         terms["mask"] += w * lc.w_mask * val
         grads["alpha"] = grads.get("alpha", 0.0) + (w * lc.w_mask) * g
+    w_depth, w_normal = (lc.w_geo, lc.w_geo) if w_geo is None else w_geo
     if pgt is not None and lc.w_geo > 0:
         valid = (pgt["alpha"] > 0.5) & (out["alpha"] > 0.5)
         vd, gd = masked_l1(out["depth"] / diag, pgt["depth"] / diag, valid)
         vn, gn = masked_l1(out["normal"], pgt["normal"], valid)
-        terms["geo"] += w * lc.w_geo * (vd + vn)
-        grads["depth"] = (w * lc.w_geo / diag) * gd
-        grads["normal"] = (w * lc.w_geo) * gn
+        terms["geo"] += w * (w_depth * vd + w_normal * vn)
+        grads["depth"] = (w * w_depth / diag) * gd
+        grads["normal"] = (w * w_normal) * gn
     return grads

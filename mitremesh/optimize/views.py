@@ -33,6 +33,44 @@ def render_pseudo_gt(
     return out
 
 
+def silhouette_error_px(alpha: np.ndarray, mask: np.ndarray) -> float:
+    """Mean distance in pixels between a rendered silhouette ``alpha`` (H, W) and ``mask``
+    (H, W) bool: the area where they disagree, Σ|alpha − mask|, over the length of the
+    mask's boundary. The length comes from the count of boundary pixels (those with a
+    4-neighbour outside): such an 8-connected curve has on average 2√2/π pixels per unit
+    length over all directions."""
+    m = np.asarray(mask, dtype=bool)
+    p = np.pad(m, 1, constant_values=False)
+    inner = p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+    length = max(float((m & ~inner).sum()) * np.pi / (2 * np.sqrt(2)), 1.0)
+    return float(np.abs(np.asarray(alpha, dtype=np.float64) - m).sum() / length)
+
+
+def initial_silhouette_error(pseudo: dict[int, dict[str, np.ndarray]], masks: dict) -> float | None:
+    """Median over the views with a mask of :func:`silhouette_error_px` of the pseudo-GT
+    alpha: the initial mesh's error in pixels as its silhouettes show it (None: no mask)."""
+    errs = [
+        silhouette_error_px(pseudo[i]["alpha"], m)
+        for i, m in masks.items()
+        if m is not None and i in pseudo
+    ]
+    return float(np.median(errs)) if errs else None
+
+
+def pseudo_gt_trust(error_px: float | None, half_px: float) -> float:
+    """Weight factor 1 / (1 + (e / ``half_px``)²) of a pseudo-GT term for an initial mesh
+    with silhouette error e = ``error_px`` (:func:`initial_silhouette_error`).
+
+    The pseudo-GT depth and normal maps are the initial mesh's own, so they are worth as
+    much as that mesh is accurate: near 1 for a mesh whose silhouettes match to a fraction
+    of a pixel, small for a coarse one, whose maps would otherwise hold the surface at its
+    errors. 1 when e is None (no masks) or ``half_px`` <= 0.
+    """
+    if error_px is None or half_px <= 0:
+        return 1.0
+    return 1.0 / (1.0 + (error_px / half_px) ** 2)
+
+
 def view_counts(
     renderer: MeshRenderer, capture, view_ids, mesh: Mesh
 ) -> tuple[np.ndarray, np.ndarray]:
