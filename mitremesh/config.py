@@ -234,15 +234,19 @@ class LossConfig:
         rgb_mask_erode: pixels by which the mask is eroded for the photometric loss, so
             anti-aliased silhouette pixels (darkened by the background) do not pull the
             colours of grazing surfaces dark; the silhouette itself is fitted by w_mask.
-        geo_trust_px: the pseudo-GT maps are the initial mesh's own, so their weight is
-            w_geo / (1 + (e / geo_trust_px)²), e the initial mesh's median silhouette error
-            against the masks in pixels (:func:`mitremesh.optimize.views.pseudo_gt_trust`;
-            logged and in stats.json as ``pseudo_gt``); 0 (or no masks) keeps w_geo.
-            A coarse mesh's depth held the surface at its errors: 24 views 128², 150 steps,
-            coarse start (e 1.3-2.0 px), the pseudo-GT weight at 0.13-0.25 of w_geo gave
-            band Chamfer 0.00172 -> 0.00114 and cup 0.00792 -> 0.00700, while a good start
-            (e 0.24-0.29 px, the GT mesh's own 0.23-0.26) needs it: without it the good band
-            reached 0.00136 instead of 0.00102 and the good cup got worse than its start.
+        geo_trust_px: (depth, normal) pixel scales h of the pseudo-GT terms' trust. The
+            pseudo-GT maps are the initial mesh's own, so each term's weight is
+            w_geo / (1 + (e / h)²), e the initial mesh's median silhouette error against
+            the masks in pixels (:func:`mitremesh.optimize.views.pseudo_gt_trust`; logged,
+            and in stats.json as ``pseudo_gt``); h 0 or no masks keeps w_geo. A coarse
+            mesh's depth held the surface at its errors, its normals less so (its error is
+            smooth): 24 views 128², 150 steps, coarse start (e 1.2-1.8 px), full weight ->
+            these scales: band Chamfer 0.00181 -> 0.00127, bumpy 0.00131 -> 0.00104, cup
+            0.00798 -> 0.00632 (depth off and normals at full weight: 0.00180 / - /
+            0.00592); a good start (e 0.2-0.3 px, about the GT mesh's own) keeps most of
+            it: without the terms the good band reached 0.00136 instead of 0.00102 and the
+            good cup got worse than its start. Silhouettes do not show a concavity's
+            error: a visual hull fits its masks and keeps the full weight.
     """
 
     w_rgb: float = 3.0
