@@ -241,12 +241,13 @@ class LossConfig:
             and in stats.json as ``pseudo_gt``); h 0 or no masks keeps w_geo. A coarse
             mesh's depth held the surface at its errors, its normals less so (its error is
             smooth): 24 views 128², 150 steps, coarse start (e 1.2-1.8 px), full weight ->
-            these scales: band Chamfer 0.00181 -> 0.00127, bumpy 0.00131 -> 0.00104, cup
-            0.00798 -> 0.00632 (depth off and normals at full weight: 0.00180 / - /
-            0.00592); a good start (e 0.2-0.3 px, about the GT mesh's own) keeps most of
-            it: without the terms the good band reached 0.00136 instead of 0.00102 and the
-            good cup got worse than its start. Silhouettes do not show a concavity's
-            error: a visual hull fits its masks and keeps the full weight.
+            these scales: band Chamfer 0.00181 -> 0.00131, bumpy 0.00131 -> 0.00107, cup
+            0.00798 -> 0.00651 (erosion 0, depth off, normals at full weight: band 0.00180,
+            cup 0.00592); a good start (e 0.2-0.3 px, about the GT mesh's own) keeps most
+            of it (band 0.00102 -> 0.00101, cup -5.8 % -> -4.6 %), while without the terms
+            the good band reached 0.00136 and the good cup got worse than its start.
+            Silhouettes do not show a concavity's error: a visual hull fits its masks and
+            keeps the full weight.
     """
 
     w_rgb: float = 3.0
