@@ -8,6 +8,7 @@ dataclass: tables map to nested dataclasses, unknown keys are an error naming th
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 import types
@@ -212,6 +213,7 @@ class RemeshConfig:
     flip_every: int = 2
     density_floor: float = 0.2
     use_density: bool = True
+    density_cos: bool = False
     max_vertices: int = 1_000_000
     shortest_prob: float = 0.8
     seed: int = 0
@@ -405,6 +407,13 @@ class RefineConfig:
         deterministic: run Dr.Jit single-threaded so that a run, and a run resumed from a
             checkpoint, repeat bit for bit (multi-threaded atomic gradient sums vary in
             their last bits). Costs speed on machines with many cores.
+        coarse_until: share of the steps (the first ones) rendered and compared at the
+            coarse level: photos, masks, cameras and pseudo-GT maps divided in size by
+            ``coarse_downscale``. Its loss is smoother (fine texture seen at grazing
+            angles aliases less) and its steps cost about a quarter of the pixels; the
+            rest of the run is at full size. 0 disables it; it is skipped (logged) when
+            the coarse images would be under 32 px.
+        coarse_downscale: the coarse level's image size divisor (>= 1).
     """
 
     iterations: int = 300
@@ -421,6 +430,8 @@ class RefineConfig:
     seed: int = 0
     background: str = "auto"
     deterministic: bool = False
+    coarse_until: float = 0.5
+    coarse_downscale: float = 2.0
     render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
     #: key -> (old default, where the setting went): older config files load while the
     #: key holds its old default; any other value is an error that says where it went.
@@ -434,6 +445,11 @@ class RefineConfig:
     def __post_init__(self) -> None:
         if isinstance(self.iterations, int) and self.iterations < 1:
             raise ConfigError(f"iterations: expected >= 1, got {self.iterations}")
+        if isinstance(self.coarse_until, (int, float)) and not 0 <= self.coarse_until <= 1:
+            raise ConfigError(f"coarse_until: expected a share in [0, 1], got {self.coarse_until}")
+        cd = self.coarse_downscale
+        if isinstance(cd, (int, float)) and not (cd >= 1 and math.isfinite(cd)):
+            raise ConfigError(f"coarse_downscale: expected a number >= 1, got {cd}")
 
 
 def preset(name: str) -> RefineConfig:

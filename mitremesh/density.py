@@ -172,6 +172,7 @@ def vertex_density(
     enabled: bool = True,
     normalize: bool = True,
     radius: int = 0,
+    normals: np.ndarray | None = None,
 ) -> np.ndarray:
     """Back-project per-image density maps onto the vertices.
 
@@ -186,6 +187,11 @@ def vertex_density(
         normalize: min–max normalize to [0, 1] over the vertices seen at least once.
         radius: box-filter radius in pixels applied to each map before the lookup
             (0 = the plain per-pixel density); lets sparse vertices see nearby texture.
+        normals: (V, 3) unit vertex normals, or None. When given, a view's lookup is
+            multiplied by c = cos(normal, direction to the camera), undoing the
+            foreshortening that makes a grazing view see a surface's texture 1/c times
+            denser, and the views are averaged with weights c, so squarely seen views
+            count most; views with c <= 0 (facing away) are skipped.
 
     Returns:
         (V,) float64 density f; vertices seen by no view get 0.
@@ -204,8 +210,11 @@ def vertex_density(
             f"vertex_density: got {len(cameras)} cameras, {len(maps)} maps and "
             f"{len(visible)} visibility masks; expected one of each per view"
         )
+    N = None if normals is None else np.asarray(normals, dtype=np.float64)  # noqa: N806
+    if N is not None and N.shape != (V, 3):
+        raise InputError(f"normals: expected shape ({V}, 3) like the positions, got {N.shape}")
     total = np.zeros(V)
-    count = np.zeros(V, dtype=np.int64)
+    count = np.zeros(V)
     for i, (cam, dmap, vis) in enumerate(zip(cameras, maps, visible)):
         dmap = np.asarray(dmap)
         if dmap.shape != (cam.height, cam.width):
@@ -219,10 +228,19 @@ def vertex_density(
         uv, z = cam.project(P)
         ok = vis & (z > 0) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0)
         ok &= (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
+        weight = 1.0
+        if N is not None:
+            to_cam = cam.center[None, :] - P
+            cos = np.einsum("ij,ij->i", N, to_cam) / np.maximum(
+                np.linalg.norm(to_cam, axis=1), 1e-30
+            )
+            ok &= cos > 0
         idx = np.flatnonzero(ok)
+        if N is not None:
+            weight = cos[idx]
         lookup = box_filter(dmap, radius) if radius > 0 else dmap  # no float64 copy at r = 0
-        total[idx] += sample_bilinear(lookup, uv[idx])
-        count[idx] += 1
+        total[idx] += weight * weight * sample_bilinear(lookup, uv[idx])
+        count[idx] += weight
     seen = count > 0
     mean = np.where(seen, total / np.maximum(count, 1), 0.0)
     return normalize_density(mean, seen) if normalize else mean

@@ -8,7 +8,7 @@ import pytest
 from mitremesh.errors import InputError
 from mitremesh.io.camera import Camera, look_at, orbit_cameras
 from mitremesh.io.cameras import load_nerf, save_nerf
-from mitremesh.io.capture import default_split, detect_format, index_capture
+from mitremesh.io.capture import default_split, detect_format, downscale_view, index_capture
 from mitremesh.io.colmap import save_colmap
 from mitremesh.io.images import write_image, write_mask
 from mitremesh.pipeline import load_capture
@@ -56,6 +56,31 @@ def test_downscale_scales_images_masks_and_cameras(tmp_path):
     assert v.camera.fx == pytest.approx(cams[0].fx / 2) and v.camera.cx == pytest.approx(8)
     with pytest.raises(InputError, match="downscale"):
         load_capture(tmp_path, downscale=0.5)
+
+
+def test_downscale_view_equals_loading_downscaled(tmp_path):
+    """The refinement's coarse phase divides loaded views: the same as ``--downscale``."""
+    _nerf_capture(tmp_path, n=2)
+    full, half = load_capture(tmp_path), load_capture(tmp_path, downscale=2)
+    for f, h in zip(full.views, half.views):
+        d = downscale_view(f, 2)
+        dc, hc = d.camera, h.camera
+        assert (dc.fx, dc.fy, dc.cx, dc.cy, dc.width, dc.height, d.name) == (
+            hc.fx,
+            hc.fy,
+            hc.cx,
+            hc.cy,
+            hc.width,
+            hc.height,
+            h.name,
+        )
+        np.testing.assert_array_equal(dc.c2w, hc.c2w)
+        np.testing.assert_allclose(d.image, h.image, atol=1e-6)
+        np.testing.assert_allclose(d.alpha, h.alpha, atol=1e-6)
+        np.testing.assert_array_equal(d.mask, h.mask)
+    assert downscale_view(full.views[0], 1) is full.views[0]
+    with pytest.raises(InputError, match="downscale"):
+        downscale_view(full.views[0], 0.5)
 
 
 def test_image_count_and_size_mismatches(tmp_path):

@@ -115,6 +115,41 @@ def test_vertex_density_back_projects_and_normalizes():
         vertex_density(mesh.positions, [cam], [dmap[:10]], [vis])
 
 
+def test_vertex_density_undoes_foreshortening_with_normals():
+    """With normals, each view's lookup is multiplied by c = cos(normal, to camera) and the
+    views are averaged with weights c; views behind the surface (c <= 0) are skipped."""
+    mesh, top, _ = _plane_scene()
+    n = np.tile([0.0, 0.0, 1.0], (mesh.V, 1))
+    side = Camera(400.0, 400.0, 200, 200, 400, 400, look_at([2.0, 0, 1.5], [0, 0, 0]), name="s")
+    below = Camera(400.0, 400.0, 200, 200, 400, 400, look_at([0, 0.1, -2.5], [0, 0, 0]), name="b")
+    ones = np.full((400, 400), 2.0)
+    vis = np.ones(mesh.V, dtype=bool)
+    inside = np.abs(mesh.positions[:, :2]).max(axis=1) < 0.5  # projects into every view
+
+    def cos(cam):
+        d = cam.center - mesh.positions
+        return d[:, 2] / np.linalg.norm(d, axis=1)
+
+    c_top, c_side = cos(top), cos(side)
+    assert 0.5 < c_side[inside].max() < 0.7 and c_top[inside].min() > 0.95
+    got = vertex_density(
+        mesh.positions,
+        [top, side, below],
+        [ones, 3 * ones, ones],
+        [vis] * 3,
+        normalize=False,
+        normals=n,
+    )
+    want = 2.0 * (c_top**2 + 3 * c_side**2) / (c_top + c_side)  # ``below`` faces away
+    np.testing.assert_allclose(got[inside], want[inside], rtol=1e-6)
+    plain = vertex_density(
+        mesh.positions, [top, side], [ones, 3 * ones], [vis] * 2, normalize=False
+    )
+    np.testing.assert_allclose(plain[inside], 4.0)  # without normals: the plain mean
+    with pytest.raises(InputError, match="normals"):
+        vertex_density(mesh.positions, [top], [ones], [vis], normals=n[:5])
+
+
 def _edge_lengths_near_and_far(mesh: Mesh) -> tuple[float, float]:
     e = build_topology(mesh.faces, mesh.V).edges
     p = mesh.positions

@@ -77,6 +77,42 @@ def test_retired_downscale_key(tmp_path):
         config.load(RefineConfig, tmp_path / "old2.toml")
 
 
+def test_coarse_phase_renders_the_first_steps_at_the_smaller_size(loaded, monkeypatch):
+    """coarse_until 0.5 of 6 steps: steps 1-3 render 32² (the 64² photos halved, pseudo-GT
+    maps at that size too), steps 4-6 64²; stats.json says so. Images under MIN_COARSE_PX
+    skip the phase; bad settings are config errors."""
+    import mitremesh.optimize.refine as refine_mod
+    from mitremesh.render.renderer import MeshRenderer
+
+    cap, init, _, renderer = loaded
+    sizes = []
+    real = MeshRenderer.render
+
+    def recording(self, view, channels=("rgb",), **kw):
+        out = real(self, view, channels=channels, **kw)
+        sizes.append((out[channels[0]].shape[0], tuple(channels)))
+        return out
+
+    monkeypatch.setattr(MeshRenderer, "render", recording)
+    cfg = _small_cfg(6)
+    cfg.remesh_every = 0
+    res = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    assert res.stats["coarse_phase"] == {"downscale": 2.0, "steps": 3}
+    steps = [h for h, ch in sizes if "rgb" in ch]
+    per = cfg.views_per_step
+    assert steps == [32] * (3 * per) + [64] * (3 * per)
+    pseudo = [h for h, ch in sizes if ch == ("depth", "normal", "alpha")]
+    assert sorted(set(pseudo)) == [32, 64]  # the pseudo-GT maps of both levels
+    sizes.clear()
+    monkeypatch.setattr(refine_mod, "MIN_COARSE_PX", 33)
+    res = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    assert res.stats["coarse_phase"] == {"downscale": None, "steps": 0}
+    assert {h for h, ch in sizes if "rgb" in ch} == {64}
+    for bad in ({"coarse_until": 1.5}, {"coarse_downscale": 0.5}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            RefineConfig(**bad)
+
+
 def test_refinement_improves_chamfer_and_psnr(loaded):
     from mitremesh.metrics import chamfer
     from mitremesh.optimize.refine import refine
@@ -112,6 +148,7 @@ def test_resume_is_bit_for_bit(loaded, tmp_path):
     def cfg(n):
         c = _small_cfg(n)
         c.optim.decay_start = 1.0
+        c.coarse_until = 0.0  # the coarse phase's length, too, is a share of the total
         return c
 
     full = refine(cap, init, cfg(20), out_dir=tmp_path / "a", progress=False, renderer=renderer)
@@ -131,10 +168,11 @@ def test_resume_is_bit_for_bit(loaded, tmp_path):
 def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypatch):
     from mitremesh.optimize.checkpoint import load_checkpoint
     from mitremesh.optimize.refine import refine
+    from mitremesh.render.renderer import MeshRenderer
 
     cap, init, _, renderer = loaded
     calls = {"n": 0}
-    real = renderer.render
+    real = MeshRenderer.render
 
     def interrupting(*a, **k):
         calls["n"] += 1
@@ -145,10 +183,11 @@ def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypa
     cfg = _small_cfg(12)
     cfg.loss.w_geo = 0.0
     full = refine(cap, init, cfg, progress=False, renderer=renderer)
-    monkeypatch.setattr(renderer, "render", interrupting)
+    # on the class: the coarse phase (the first 6 steps) renders with a renderer of its own
+    monkeypatch.setattr(MeshRenderer, "render", interrupting)
     with pytest.raises(KeyboardInterrupt):
         refine(cap, init, cfg, out_dir=tmp_path, progress=False, renderer=renderer)
-    monkeypatch.setattr(renderer, "render", real)
+    monkeypatch.setattr(MeshRenderer, "render", real)
     _, step, _ = load_checkpoint(tmp_path / "checkpoint.npz")
     assert step == 6
     resumed = refine(
@@ -174,7 +213,8 @@ def test_sigint_mid_step_resumes_exactly(loaded, tmp_path, monkeypatch, where):
     cfg.loss.w_geo = 0.0
     full = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
     calls = {"n": 0}
-    target = renderer if where == "backward" else refine_mod
+    # the class, not ``renderer``: the coarse phase (steps 1-6) has a renderer of its own
+    target = type(renderer) if where == "backward" else refine_mod
     real = getattr(target, where)
     nth = 5 * cfg.views_per_step + 2 if where == "backward" else 2  # step 6 / 2nd remesh
 

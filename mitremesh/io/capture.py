@@ -378,6 +378,29 @@ def check_downscale(downscale) -> None:
         raise InputError(f"downscale must be a number >= 1, got {downscale!r}")
 
 
+def _downscaled(cam: Camera, image: np.ndarray, mask: np.ndarray | None, downscale: float):
+    """(camera, image, mask) for images divided by ``downscale``: the camera follows the
+    size, the image is area-averaged, the mask is its area average > 0.5."""
+    cam = cam.scaled(1.0 / float(downscale))
+    image = resize_image(image, cam.width, cam.height)
+    if mask is not None:
+        mask = resize_image(mask.astype(np.float32), cam.width, cam.height) > 0.5
+    return cam, image, mask
+
+
+def downscale_view(view: View, downscale: float) -> View:
+    """``view`` with its photo, mask and alpha divided in size by ``downscale`` (>= 1), as
+    :func:`read_capture` would have loaded it with that ``downscale``."""
+    check_downscale(downscale)
+    if downscale == 1:
+        return view
+    cam, image, mask = _downscaled(view.camera, view.image, view.mask, downscale)
+    alpha = None
+    if view.alpha is not None:
+        alpha = np.ascontiguousarray(resize_image(view.alpha, cam.width, cam.height), np.float32)
+    return View(view.name, cam, np.ascontiguousarray(image, np.float32), mask, alpha)
+
+
 def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -> Capture:
     """Load every view of an indexed capture (see the module doc for layouts and rules).
 
@@ -392,10 +415,7 @@ def read_capture(idx: CaptureIndex, downscale: float = 1, square: bool = True) -
     for cam, ip, mp in zip(idx.cameras, idx.image_paths, idx.mask_paths):
         image, mask, has_alpha = _read_view(idx, cam, ip, mp, space)
         if downscale != 1:
-            cam = cam.scaled(1.0 / float(downscale))
-            image = resize_image(image, cam.width, cam.height)
-            if mask is not None:
-                mask = resize_image(mask.astype(np.float32), cam.width, cam.height) > 0.5
+            cam, image, mask = _downscaled(cam, image, mask, downscale)
         if square:
             cam, image, mask, s = square_pixels(cam, image, mask)
             if s != 1.0:

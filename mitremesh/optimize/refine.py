@@ -19,6 +19,8 @@ from .. import backend
 from ..config import RefineConfig
 from ..geometry import bbox_diagonal, mean_edge_length, vertex_normals
 from ..io.background import Background, composite
+from ..io.capture import downscale_view
+from ..io.images import resize_image
 from ..mesh import Mesh
 from ..remesh import remesh
 from ..render.renderer import MeshRenderer
@@ -130,6 +132,28 @@ def refine(capture, mesh: Mesh, cfg: RefineConfig | None = None, **kwargs) -> Re
         return _refine(capture, mesh, cfg, **kwargs)
 
 
+#: Smallest image side (pixels) of the coarse phase's images; below it the phase is skipped.
+MIN_COARSE_PX = 32
+
+
+@dataclass
+class _Level:
+    """One image resolution of a run: its renderer and the per-view targets at that size.
+
+    ``images``, ``masks``, ``rgb_masks``, ``pseudo`` and ``backgrounds`` map a training
+    view to its photo over the background, mask (None without), photometric-loss mask,
+    pseudo-GT maps (absent without ``w_geo``) and per-pixel background (None when constant).
+    """
+
+    renderer: MeshRenderer
+    images: dict
+    masks: dict
+    rgb_masks: dict
+    pseudo: dict
+    backgrounds: dict
+    nonfinite_start: tuple[int, int] = (0, 0)  # renderer's dropped-row counts at the start
+
+
 @dataclass
 class _Run:
     """The state one refinement run carries from step to step.
@@ -147,7 +171,6 @@ class _Run:
     diag: float
     lo_lim: float
     hi_lim: float
-    pseudo: dict
     dmaps: dict
     background: Background
     timer: _Timer
@@ -163,10 +186,8 @@ class _Run:
     done: int = 0
     call_index: int = 0
     channels: list[str] = field(default_factory=list)
-    images: dict = field(default_factory=dict)
-    masks: dict = field(default_factory=dict)
-    rgb_masks: dict = field(default_factory=dict)
-    nonfinite_start: tuple[int, int] = (0, 0)  # renderer's dropped-row counts at the start
+    levels: list[_Level] = field(default_factory=list)  # the coarse phase's (if any), full
+    coarse_steps: int = 0  # steps rendered at the coarse level (the first ones)
     seen: np.ndarray | None = None  # (V,) training views that see each initial vertex
     coverage: dict = field(default_factory=dict)  # photo_colors.coverage of ``seen``
     edge_limits: dict = field(default_factory=dict)  # active_edge_limits(), for stats.json
@@ -174,6 +195,10 @@ class _Run:
     @property
     def use_density(self) -> bool:
         return bool(self.dmaps)
+
+    def level(self, step: int) -> _Level:
+        """The level step ``step`` (0-based) renders at."""
+        return self.levels[0] if step < self.coarse_steps else self.levels[-1]
 
 
 def _refine(
@@ -215,11 +240,22 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         use_density = cfg.remesh.use_density and cfg.remesh_every > 0 and cfg.optimize_positions
         dmaps = density_maps(capture, train_ids) if use_density else {}
     ckpt_path = Path(out_dir) / CHECKPOINT if out_dir is not None else None
-    fields = (cfg, capture, renderer, train_ids, initial, diag, lo_lim, hi_lim, pseudo, dmaps)
+    fields = (cfg, capture, renderer, train_ids, initial, diag, lo_lim, hi_lim, dmaps)
     run = _Run(*fields, background=background, timer=timer, ckpt_path=ckpt_path, edge_limits=limits)
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
-    run.images = {i: background.photo(capture.views[i]) for i in train_ids}
-    run.masks = masks
+    full = _Level(
+        renderer,
+        {i: background.photo(capture.views[i]) for i in train_ids},
+        masks,
+        {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in masks.items()},
+        pseudo,
+        {i: background.image(i) for i in train_ids},
+        tuple(renderer.scene.nonfinite_rows),
+    )
+    with timer("setup"):
+        coarse = _coarse_level(run, full) if cfg.coarse_until > 0 else None
+    run.levels = [full] if coarse is None else [coarse, full]
+    run.coarse_steps = 0 if coarse is None else int(round(cfg.coarse_until * cfg.iterations))
     run.w_geo = tuple(cfg.loss.w_geo * pseudo_gt_trust(sil_px, h) for h in cfg.loss.geo_trust_px)
     run.pseudo_gt = {
         "silhouette_error_px": sil_px,
@@ -234,10 +270,57 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
             cfg.loss.w_geo,
             "n/a" if sil_px is None else f"{sil_px:.2f}",
         )
-    run.rgb_masks = {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in run.masks.items()}
-    run.nonfinite_start = tuple(renderer.scene.nonfinite_rows)
     run.seen, run.coverage = seen, cover
     return run
+
+
+def _coarse_level(run: _Run, full: _Level) -> _Level | None:
+    """The level of the coarse phase: photos, masks and cameras divided in size by
+    ``cfg.coarse_downscale`` (area averaging, as ``--downscale`` loads them), pseudo-GT
+    maps rendered at that size. None (logged) when the images would get smaller than
+    :data:`MIN_COARSE_PX`."""
+    cfg, capture, f = run.cfg, run.capture, float(run.cfg.coarse_downscale)
+    views = [downscale_view(v, f) for v in capture.views]
+    smallest = min(min(views[i].camera.width, views[i].camera.height) for i in run.train_ids)
+    if smallest < MIN_COARSE_PX:
+        log.info(
+            "coarse phase skipped: its images would be %d px (< %d) at downscale %g",
+            smallest,
+            MIN_COARSE_PX,
+            f,
+        )
+        return None
+    renderer = MeshRenderer([v.camera for v in views], cfg.render)
+    renderer.set_background(run.background.render_color)
+    ids = run.train_ids
+    masks = {i: views[i].mask for i in ids}
+
+    def smaller(img, i):
+        return (
+            None
+            if img is None
+            else resize_image(img, views[i].camera.width, views[i].camera.height)
+        )
+
+    pseudo = (
+        render_pseudo_gt(renderer, run.initial, ids, cfg.render.spp) if run.channels[2:] else {}
+    )
+    level = _Level(
+        renderer,
+        {i: smaller(full.images[i], i) for i in ids},
+        masks,
+        {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in masks.items()},
+        pseudo,
+        {i: smaller(full.backgrounds[i], i) for i in ids},
+        tuple(renderer.scene.nonfinite_rows),
+    )
+    log.info(
+        "coarse phase: the first %.0f%% of the steps at 1/%g of the image size (%d px side)",
+        100 * cfg.coarse_until,
+        f,
+        smallest,
+    )
+    return level
 
 
 def _start(run: _Run, resume: bool) -> None:
@@ -294,7 +377,10 @@ def _update_density(run: _Run) -> None:
     state = run.state
     with run.timer("density"):
         run.renderer.set_mesh(state.positions, state.faces, state.attrs["color"])
-        f = vertex_texture_density(run.renderer, run.capture, run.dmaps, state.positions)
+        normals = (
+            vertex_normals(state.positions, state.faces) if run.cfg.remesh.density_cos else None
+        )
+        f = vertex_texture_density(run.renderer, run.capture, run.dmaps, state.positions, normals)
         state.set_attr("density", f)
 
 
@@ -339,7 +425,9 @@ def _loop(run: _Run, progress: bool) -> None:
 
 def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
     """Render the step's views and return (dL/dpositions, dL/dcolours, loss terms)."""
-    cfg, renderer, timer, state = run.cfg, run.renderer, run.timer, run.state
+    cfg, timer, state = run.cfg, run.timer, run.state
+    level = run.level(step)
+    renderer = level.renderer
     rng = np.random.default_rng([cfg.seed, step])
     views = rng.choice(
         run.train_ids, size=min(cfg.views_per_step, len(run.train_ids)), replace=False
@@ -354,15 +442,15 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
         with timer("loss"):
             grads = _image_losses(
                 out,
-                run.images[v],
-                run.masks[v],
-                run.rgb_masks[v],
-                run.pseudo.get(v),
+                level.images[v],
+                level.masks[v],
+                level.rgb_masks[v],
+                level.pseudo.get(v),
                 cfg,
                 run.diag,
                 terms,
                 len(views),
-                run.background.image(v),
+                level.backgrounds[v],
                 w_geo=run.w_geo,
             )
         with timer("backward"):
@@ -370,7 +458,7 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
     with timer("backward"):
         before = sum(renderer.scene.nonfinite_rows)
         d_pos, d_col = renderer.gradients()
-        if sum(renderer.scene.nonfinite_rows) > before and before == sum(run.nonfinite_start):
+        if sum(renderer.scene.nonfinite_rows) > before and before == sum(level.nonfinite_start):
             log.warning(
                 "step %d: the renderer's gradient has non-finite rows (degenerate faces?); "
                 "they are dropped and counted in stats.json (nonfinite_gradient_rows)",
@@ -456,10 +544,13 @@ def _finish(run: _Run) -> RefineResult:
     stats["final_faces"] = state.F
     stats["coverage"] = run.coverage
     stats["edge_limits_active"] = run.edge_limits
-    now = run.renderer.scene.nonfinite_rows
+    dropped = [
+        sum(lv.renderer.scene.nonfinite_rows[k] - lv.nonfinite_start[k] for lv in run.levels)
+        for k in (0, 1)
+    ]
     counts = {
-        "renderer_positions": now[0] - run.nonfinite_start[0],
-        "renderer_colors": now[1] - run.nonfinite_start[1],
+        "renderer_positions": dropped[0],
+        "renderer_colors": dropped[1],
         "optimizer_positions": run.opt.dropped["positions"],
         "optimizer_colors": run.opt.dropped["colors"],
     }
@@ -467,6 +558,10 @@ def _finish(run: _Run) -> RefineResult:
     stats["nonfinite_gradient_rows"] = {k: v + int(prev.get(k, 0)) for k, v in counts.items()}
     stats["background"] = run.background.summary()
     stats["pseudo_gt"] = run.pseudo_gt
+    stats["coarse_phase"] = {
+        "downscale": float(run.cfg.coarse_downscale) if run.coarse_steps else None,
+        "steps": run.coarse_steps,
+    }
     _checkpoint(run)
     return RefineResult(mesh=state, initial=run.initial, stats=stats, background=run.background)
 

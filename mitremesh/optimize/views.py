@@ -150,11 +150,16 @@ def density_maps(capture, view_ids) -> dict[int, np.ndarray]:
 
 
 def vertex_texture_density(
-    renderer: MeshRenderer, capture, maps: dict[int, np.ndarray], positions: np.ndarray
+    renderer: MeshRenderer,
+    capture,
+    maps: dict[int, np.ndarray],
+    positions: np.ndarray,
+    normals: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(V, 1) TELC density f ∈ [0, 1] of the renderer's current mesh (vertices ``positions``)."""
+    """(V, 1) TELC density f ∈ [0, 1] of the renderer's current mesh (vertices ``positions``,
+    unit ``normals`` for the foreshortening correction of :func:`vertex_density`)."""
     ids = sorted(maps)
     cams = [capture.views[i].camera for i in ids]
     visible = [renderer.visibility(i) for i in ids]
-    f = vertex_density(positions, cams, [maps[i] for i in ids], visible)
+    f = vertex_density(positions, cams, [maps[i] for i in ids], visible, normals=normals)
     return np.asarray(f, dtype=np.float64).reshape(-1, 1)
