@@ -202,6 +202,11 @@ class RemeshConfig:
         density_floor: lower bound of the factor (1-f), our deviation from the paper that
             stops fully textured regions from splitting forever.
         use_density: TELC on/off (off = f ≡ 0, the ablation).
+        density_cos: weight each view's density by c = cos(vertex normal, direction to the
+            camera) and average the views with weights c
+            (:func:`mitremesh.density.vertex_density` ``normals``): a grazing view sees a
+            surface's texture 1/c times denser than it is, which put vertices on surface
+            seen only at grazing angles.
         max_vertices: hard cap on the vertex count (0 = unlimited).
         shortest_prob: probability that a flagged face nominates its shortest edge.
         seed: RNG seed for nominations.
