@@ -79,8 +79,9 @@ def test_retired_downscale_key(tmp_path):
 
 def test_coarse_phase_renders_the_first_steps_at_the_smaller_size(loaded, monkeypatch):
     """coarse_until 0.5 of 6 steps: steps 1-3 render 32² (the 64² photos halved, pseudo-GT
-    maps at that size too), steps 4-6 64²; stats.json says so. Images under MIN_COARSE_PX
-    skip the phase; bad settings are config errors."""
+    maps at that size too), steps 4-6 64²; stats.json says so. An initial silhouette error
+    under coarse_min_error_px or images under MIN_COARSE_PX skip the phase; bad settings
+    are config errors."""
     import mitremesh.optimize.refine as refine_mod
     from mitremesh.render.renderer import MeshRenderer
 
@@ -96,6 +97,12 @@ def test_coarse_phase_renders_the_first_steps_at_the_smaller_size(loaded, monkey
     monkeypatch.setattr(MeshRenderer, "render", recording)
     cfg = _small_cfg(6)
     cfg.remesh_every = 0
+    cfg.coarse_min_error_px = 1e9  # the initial mesh fits too well: no coarse phase
+    res = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    assert res.stats["coarse_phase"] == {"downscale": None, "steps": 0}
+    assert {h for h, ch in sizes if "rgb" in ch} == {64}
+    sizes.clear()
+    cfg.coarse_min_error_px = 0.0  # always
     res = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
     assert res.stats["coarse_phase"] == {"downscale": 2.0, "steps": 3}
     steps = [h for h, ch in sizes if "rgb" in ch]

@@ -252,8 +252,10 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         {i: background.image(i) for i in train_ids},
         tuple(renderer.scene.nonfinite_rows),
     )
-    with timer("setup"):
-        coarse = _coarse_level(run, full) if cfg.coarse_until > 0 else None
+    coarse = None
+    if cfg.coarse_until > 0 and _needs_coarse_phase(cfg, sil_px):
+        with timer("setup"):
+            coarse = _coarse_level(run, full)
     run.levels = [full] if coarse is None else [coarse, full]
     run.coarse_steps = 0 if coarse is None else int(round(cfg.coarse_until * cfg.iterations))
     run.w_geo = tuple(cfg.loss.w_geo * pseudo_gt_trust(sil_px, h) for h in cfg.loss.geo_trust_px)
@@ -272,6 +274,23 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         )
     run.seen, run.coverage = seen, cover
     return run
+
+
+def _needs_coarse_phase(cfg: RefineConfig, sil_px: float | None) -> bool:
+    """Whether the initial mesh is off by ``cfg.coarse_min_error_px`` (its median silhouette
+    error, None without masks); logs the decision."""
+    need = cfg.coarse_min_error_px <= 0 or (
+        sil_px is not None and sil_px >= cfg.coarse_min_error_px
+    )
+    if not need:
+        error = "unknown (no masks)" if sil_px is None else f"{sil_px:.2f} px"
+        log.info(
+            "coarse phase skipped: the initial silhouette error %s is under "
+            "coarse_min_error_px = %g",
+            error,
+            cfg.coarse_min_error_px,
+        )
+    return need
 
 
 def _coarse_level(run: _Run, full: _Level) -> _Level | None:
