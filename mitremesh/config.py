@@ -421,12 +421,12 @@ class RefineConfig:
         coarse_downscale: the coarse level's image size divisor (>= 1).
         coarse_min_error_px: the coarse phase runs only when the initial mesh's silhouette
             error (median over the masked training views, in pixels of the full images;
-            ``stats.json["pseudo_gt"]``) is at least this, i.e. by default when its
-            silhouettes are off by one coarse pixel or more; without masks it is skipped.
-            0 runs it always. 24 views, 300 steps, coarse start, one run each: at 256²
-            (error 2-4 px) cup 0.0087 -> 0.0083-0.0087, its grazing-seen bottom 0.022 ->
-            0.014; at 128² (1.2-1.8 px) with the phase forced on band 0.00132 -> 0.00134,
-            cup 0.00651 -> 0.00670 and the good start cup (0.25 px) -7.6 % -> +8.3 %.
+            ``stats.json["pseudo_gt"]``) is at least this (3 = 1.5 pixels of the default
+            coarse level); without masks it is skipped; 0 runs it always. 24 views, 300
+            steps, one run each: at 256² (coarse starts, error 3.2-5.1 px) cup 0.0087 ->
+            0.0083-0.0087, its grazing-seen bottom 0.021 -> 0.014; forced on at 128² (2.0,
+            2.2, 1.2 px) band 0.00132 -> 0.00134, bumpy 0.00097 -> 0.00102, cup 0.00651 ->
+            0.00670, and the good start cup (0.27 px) -7.6 % -> +8.3 %.
     """
 
     iterations: int = 300
@@ -445,7 +445,7 @@ class RefineConfig:
     deterministic: bool = False
     coarse_until: float = 0.5
     coarse_downscale: float = 2.0
-    coarse_min_error_px: float = 2.0
+    coarse_min_error_px: float = 3.0
     render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
     #: key -> (old default, where the setting went): older config files load while the
     #: key holds its old default; any other value is an error that says where it went.
