@@ -242,5 +242,5 @@ def vertex_density(
         total[idx] += weight * weight * sample_bilinear(lookup, uv[idx])
         count[idx] += weight
     seen = count > 0
-    mean = np.where(seen, total / np.maximum(count, 1), 0.0)
+    mean = np.where(seen, total / np.where(seen, count, 1.0), 0.0)
     return normalize_density(mean, seen) if normalize else mean

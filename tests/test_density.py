@@ -142,6 +142,10 @@ def test_vertex_density_undoes_foreshortening_with_normals():
     )
     want = 2.0 * (c_top**2 + 3 * c_side**2) / (c_top + c_side)  # ``below`` faces away
     np.testing.assert_allclose(got[inside], want[inside], rtol=1e-6)
+    alone = vertex_density(  # one grazing view: c times its density, whatever the sum of c
+        mesh.positions, [side], [ones], [vis], normalize=False, normals=n
+    )
+    np.testing.assert_allclose(alone[inside], 2.0 * c_side[inside], rtol=1e-6)
     plain = vertex_density(
         mesh.positions, [top, side], [ones, 3 * ones], [vis] * 2, normalize=False
     )
