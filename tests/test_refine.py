@@ -189,6 +189,7 @@ def test_ctrl_c_writes_checkpoint_and_resume_finishes(loaded, tmp_path, monkeypa
 
     cfg = _small_cfg(12)
     cfg.loss.w_geo = 0.0
+    cfg.coarse_min_error_px = 0.0  # steps 1-6 at the coarse level: the resume crosses it
     full = refine(cap, init, cfg, progress=False, renderer=renderer)
     # on the class: the coarse phase (the first 6 steps) renders with a renderer of its own
     monkeypatch.setattr(MeshRenderer, "render", interrupting)
@@ -218,6 +219,7 @@ def test_sigint_mid_step_resumes_exactly(loaded, tmp_path, monkeypatch, where):
     cfg = _small_cfg(12)
     cfg.remesh_every = 4
     cfg.loss.w_geo = 0.0
+    cfg.coarse_min_error_px = 0.0  # steps 1-6 at the coarse level: the resume crosses it
     full = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
     calls = {"n": 0}
     # the class, not ``renderer``: the coarse phase (steps 1-6) has a renderer of its own
