@@ -299,8 +299,9 @@ def _coarse_level(run: _Run, full: _Level) -> _Level | None:
     maps rendered at that size. None (logged) when the images would get smaller than
     :data:`MIN_COARSE_PX`."""
     cfg, capture, f = run.cfg, run.capture, float(run.cfg.coarse_downscale)
-    views = [downscale_view(v, f) for v in capture.views]
-    smallest = min(min(views[i].camera.width, views[i].camera.height) for i in run.train_ids)
+    ids = run.train_ids
+    small = {i: downscale_view(capture.views[i], f) for i in ids}  # held-out views: camera only
+    smallest = min(min(v.camera.width, v.camera.height) for v in small.values())
     if smallest < MIN_COARSE_PX:
         log.info(
             "coarse phase skipped: its images would be %d px (< %d) at downscale %g",
@@ -309,24 +310,21 @@ def _coarse_level(run: _Run, full: _Level) -> _Level | None:
             f,
         )
         return None
-    renderer = MeshRenderer([v.camera for v in views], cfg.render)
+    cams = [
+        small[i].camera if i in small else v.camera.scaled(1.0 / f)
+        for i, v in enumerate(capture.views)
+    ]
+    renderer = MeshRenderer(cams, cfg.render)
     renderer.set_background(run.background.render_color)
-    ids = run.train_ids
-    masks = {i: views[i].mask for i in ids}
+    masks = {i: small[i].mask for i in ids}
 
     def smaller(img, i):
-        return (
-            None
-            if img is None
-            else resize_image(img, views[i].camera.width, views[i].camera.height)
-        )
+        return None if img is None else resize_image(img, cams[i].width, cams[i].height)
 
-    pseudo = (
-        render_pseudo_gt(renderer, run.initial, ids, cfg.render.spp) if run.channels[2:] else {}
-    )
+    pseudo = render_pseudo_gt(renderer, run.initial, ids, cfg.render.spp) if full.pseudo else {}
     level = _Level(
         renderer,
-        {i: smaller(full.images[i], i) for i in ids},
+        {i: run.background.photo(small[i]) for i in ids},
         masks,
         {i: erode(m, cfg.loss.rgb_mask_erode) for i, m in masks.items()},
         pseudo,
