@@ -398,9 +398,17 @@ class RefineConfig:
             may lift the lower edge limit but never the upper one (a floor above
             ``edge_limits[1]`` pins the length there, with a warning); the active bounds
             are logged and written to stats.json (``edge_limits_active``).
+        telc_min_pixels: texture density (TELC) shortens no edge below this many pixels of
+            the training views (the footprint of ``min_edge_pixels``; 0 = only
+            ``remesh.density_floor`` bounds it): a vertex colour finer than a pixel has
+            nothing in the photos to fit, yet each such vertex costs every step. In
+            stats.json as ``edge_limits_active["telc_min"]``.
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
+        visibility_every: redo the per-vertex view counts (which vertices no training view
+            sees, for ``optim.extend_unseen``) every n remesh calls; in between they are
+            carried through the remesher like any column (0 = only carry them).
         checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
         seed: seed of the per-step choice of training views (remeshing draws from
             ``remesh.seed``; render noise from the step number).
@@ -436,9 +444,11 @@ class RefineConfig:
     edge_limits: tuple[float, float] = (0.004, 0.04)
     init_edge: float = 0.0
     min_edge_pixels: float = 2.0
+    telc_min_pixels: float = 0.0
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
+    visibility_every: int = 1
     checkpoint_every: int = 100
     seed: int = 0
     background: str = "auto"
@@ -464,6 +474,9 @@ class RefineConfig:
         cd = self.coarse_downscale
         if isinstance(cd, (int, float)) and not (cd >= 1 and math.isfinite(cd)):
             raise ConfigError(f"coarse_downscale: expected a number >= 1, got {cd}")
+        tp = self.telc_min_pixels
+        if isinstance(tp, (int, float)) and not (tp >= 0 and math.isfinite(tp)):
+            raise ConfigError(f"telc_min_pixels: expected a number >= 0, got {tp}")
 
 
 def preset(name: str) -> RefineConfig:

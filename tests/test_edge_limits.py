@@ -61,6 +61,19 @@ def test_without_a_floor_the_limits_are_the_settings(setup):
     assert lim["lo_source"] == lim["hi_source"] == "edge_limits" and "pixel_floor" not in lim
 
 
+def test_the_texture_bound_is_telc_min_pixels_pixels(setup):
+    mesh, cams, diag, foot = setup
+    lim = active_edge_limits(config.RefineConfig(telc_min_pixels=1.5), mesh, cams, diag)
+    assert lim["telc_min"] == pytest.approx(1.5 * foot)
+    assert lim["telc_min_frac"] == pytest.approx(1.5 * foot / diag)
+    assert (
+        active_edge_limits(config.RefineConfig(telc_min_pixels=0), mesh, cams, diag)["telc_min"]
+        == 0.0
+    )
+    with pytest.raises(config.ConfigError, match="telc_min_pixels"):
+        config.RefineConfig(telc_min_pixels=-1)
+
+
 @pytest.mark.slow
 def test_vertex_count_follows_the_edge_limits(tmp_path, mi):
     """Table 6 analogue on a tiny generated scene: smaller limits, more vertices."""

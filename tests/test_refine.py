@@ -413,6 +413,25 @@ def test_vertices_no_view_sees_move_with_their_seen_neighbours(loaded, extend):
         assert residual > 1e-3 * scale, (residual, scale)
 
 
+@pytest.mark.parametrize("every", [1, 2, 0])
+def test_view_counts_are_redone_every_visibility_every_remesh_calls(loaded, monkeypatch, every):
+    """``visibility_every`` n: the view counts are re-rendered after every n-th remesh call
+    (0: never); between, the remesher carries them like any column (one row per vertex)."""
+    import mitremesh.optimize.refine as refine_mod
+
+    cap, init, _, renderer = loaded
+    calls = []
+    counts = refine_mod.seen_counts
+    monkeypatch.setattr(refine_mod, "seen_counts", lambda *a: calls.append(1) or counts(*a))
+    cfg = _small_cfg(10)
+    cfg.remesh_every, cfg.remesh_in_decay, cfg.visibility_every = 2, True, every
+    res = refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    n = len(res.stats["remesh"])
+    assert n == 4
+    assert len(calls) == (sum(k % every == 0 for k in range(1, n + 1)) if every else 0)
+    assert res.mesh.attrs[refine_mod.VIEWS_SEEN].shape == (res.mesh.V, 1)
+
+
 def test_position_average_of_the_final_phase():
     """The returned positions are the EMA of the iterates of the decayed steps."""
     from mitremesh.mesh import Mesh

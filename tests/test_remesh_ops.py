@@ -166,6 +166,20 @@ def test_thresholds_follow_the_formula():
         vertex_thresholds(np.array([1.0, 0.0]))
 
 
+def test_min_length_bounds_only_the_texture_shortening():
+    ref = np.array([1.0, 1.0, 1.0, 0.2])
+    f = np.array([0.0, 0.5, 1.0, 1.0])
+    lo, hi = vertex_thresholds(ref, f, epsilon=0.5, floor=0.2, min_length=0.4)
+    # targets: ref (untextured), ref*0.5 (above the bound), the bound 0.4 instead of 0.2,
+    # and a reference already under the bound keeps itself (never lengthened)
+    np.testing.assert_allclose(lo, 0.5 * np.array([1.0, 0.5, 0.4, 0.2]))
+    np.testing.assert_allclose(hi, 1.5 * np.array([1.0, 0.5, 0.4, 0.2]))
+    same = vertex_thresholds(ref, f, 0.5, 0.2, min_length=0.0)
+    np.testing.assert_allclose(same[0], 0.5 * ref * np.maximum(1 - f, 0.2))
+    with pytest.raises(InputError, match="min_length"):
+        vertex_thresholds(ref, f, min_length=-1.0)
+
+
 def test_remesh_requires_ref_len_and_a_valid_seed():
     P, F = icosphere(1)  # noqa: N806
     with pytest.raises(InputError, match="ref_len"):

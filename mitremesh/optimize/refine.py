@@ -518,9 +518,12 @@ def _remesh_phase(run: _Run) -> None:
         return
     with run.timer("remesh"):
         run.opt.update_ref_len(run.state, run.lo_lim, run.hi_lim)
-        run.state, report = remesh(run.state, cfg.remesh, call_index=run.call_index)
+        run.state, report = remesh(
+            run.state, cfg.remesh, call_index=run.call_index, min_length=run.edge_limits["telc_min"]
+        )
         run.call_index += 1
-        if cfg.optim.extend_unseen:
+        every = cfg.visibility_every
+        if cfg.optim.extend_unseen and every > 0 and run.call_index % every == 0:
             _update_seen(run)
         _topology_changed(run)
     run.stats["remesh"].append({"step": done, **report.counts()})
@@ -600,13 +603,17 @@ def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> d
     Returns:
         JSON-ready dict: ``lo``/``hi`` (world units), ``lo_frac``/``hi_frac`` (fractions of
         ``diag``), ``lo_source``/``hi_source`` (``"edge_limits"``, ``"min_edge_pixels"`` or
-        ``"edge_limits max (pixel floor above it)"``) and, with a floor, ``pixel_floor``
-        (world) and ``pixel_floor_frac``.
+        ``"edge_limits max (pixel floor above it)"``), ``telc_min``/``telc_min_frac`` (how
+        short texture may make an edge: ``telc_min_pixels`` pixels) and, with a floor,
+        ``pixel_floor`` (world) and ``pixel_floor_frac``.
     """
     lo, hi = (float(x) * diag for x in cfg.edge_limits)
     out: dict = {"lo_source": "edge_limits", "hi_source": "edge_limits"}
+    footprint = pixel_footprint(initial, cams)
+    out.update(telc_min=cfg.telc_min_pixels * footprint)
+    out.update(telc_min_frac=out["telc_min"] / diag)
     if cfg.min_edge_pixels > 0:
-        floor = cfg.min_edge_pixels * pixel_footprint(initial, cams)
+        floor = cfg.min_edge_pixels * footprint
         out.update(pixel_floor=floor, pixel_floor_frac=floor / diag)
         if floor > hi:
             log.warning(

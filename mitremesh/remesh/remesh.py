@@ -94,7 +94,11 @@ def split_budget(cfg: RemeshConfig, vertices_before: int, live: int) -> int | No
 
 
 def remesh(
-    mesh: Mesh, cfg: RemeshConfig, call_index: int = 0, flip: bool | None = None
+    mesh: Mesh,
+    cfg: RemeshConfig,
+    call_index: int = 0,
+    flip: bool | None = None,
+    min_length: float = 0.0,
 ) -> tuple[Mesh, RemeshReport]:
     """One remeshing pass: collapse, split, pack, and flips when due.
 
@@ -105,6 +109,8 @@ def remesh(
         cfg: thresholds (ε, density floor), flip schedule, vertex caps and seed.
         call_index: 0-based number of this call (seeds the RNG, schedules flips).
         flip: force flips on (True) or off (False); None follows ``cfg.flip_every``.
+        min_length: texture density shortens no target edge length below this (world
+            units; :func:`~mitremesh.remesh.thresholds.vertex_thresholds`).
 
     Returns:
         (new mesh, report). The same inputs give the same result.
@@ -116,7 +122,7 @@ def remesh(
         raise InputError(
             f"remesh: RemeshConfig.seed and call_index must be >= 0, got {cfg.seed}, {call_index}"
         )
-    lo, _ = mesh_thresholds(mesh, cfg)
+    lo, _ = mesh_thresholds(mesh, cfg, min_length)
     rng = np.random.default_rng([int(cfg.seed), int(call_index)])
     rep = RemeshReport(vertices_before=mesh.V, faces_before=mesh.F)
     if mesh.F == 0:
@@ -130,7 +136,7 @@ def remesh(
     rep.seconds["collapse"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    _, hi = mesh_thresholds(mesh, cfg)
+    _, hi = mesh_thresholds(mesh, cfg, min_length)
     budget = split_budget(cfg, rep.vertices_before, mesh.V - rep.collapsed)
     mesh, rep.parents["split"], rep.split = split_edges(mesh, hi, max_new=budget)
     rep.seconds["split"] = time.perf_counter() - t

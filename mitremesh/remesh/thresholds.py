@@ -1,9 +1,12 @@
 """Per-vertex edge-length thresholds from ``ref_len``, tolerance ε and texture density f.
 
-DESIGN §5/§8: ``lo = ref·φ·(1-ε)`` and ``hi = ref·φ·(1+ε)`` with ``φ = max(1 - f, floor)``.
-The floor is our deviation from the paper: with ``φ = 1 - f`` fully textured regions
-(f -> 1) would get zero thresholds and split forever. An edge (a face) uses the mean of
-its two (three) vertices' values.
+DESIGN §5/§8: ``lo = t·(1-ε)`` and ``hi = t·(1+ε)`` with the target length
+``t = max(ref·φ, min(min_length, ref))`` and ``φ = max(1 - f, floor)``. The floor is our
+deviation from the paper: with ``φ = 1 - f`` fully textured regions (f -> 1) would get zero
+thresholds and split forever. ``min_length`` bounds how far texture shortens an edge in world
+units (the refinement sets it to a pixel of its training views: a vertex colour finer than
+a pixel has nothing in the photos to fit); it never lengthens an edge beyond ``ref``. An
+edge (a face) uses the mean of its two (three) vertices' values.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ def vertex_thresholds(
     density: np.ndarray | None = None,
     epsilon: float = 0.5,
     floor: float = 0.2,
+    min_length: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper edge-length thresholds per vertex.
 
@@ -29,6 +33,8 @@ def vertex_thresholds(
             or None for f ≡ 0.
         epsilon: tolerance ε in [0, 1).
         floor: lower bound of the factor 1 - f, in (0, 1].
+        min_length: lower bound (world units, >= 0) of the texture-shortened target
+            ``ref·φ``; where ``ref`` itself is shorter, ``ref`` holds.
 
     Returns:
         lo, hi: (V,) float64 thresholds.
@@ -43,6 +49,8 @@ def vertex_thresholds(
         raise InputError(f"RemeshConfig.epsilon: expected a value in [0, 1), got {epsilon}")
     if not 0.0 < floor <= 1.0:
         raise InputError(f"RemeshConfig.density_floor: expected a value in (0, 1], got {floor}")
+    if not (np.isfinite(min_length) and min_length >= 0):
+        raise InputError(f"remesh min_length: expected a finite length >= 0, got {min_length}")
     if density is None:
         phi = np.ones_like(ref)
     else:
@@ -52,11 +60,13 @@ def vertex_thresholds(
                 f"attribute 'density': expected {ref.shape[0]} values like 'ref_len', got {f.shape}"
             )
         phi = np.maximum(1.0 - np.clip(f, 0.0, 1.0), floor)
-    base = ref * phi
+    base = np.maximum(ref * phi, np.minimum(min_length, ref))
     return base * (1.0 - epsilon), base * (1.0 + epsilon)
 
 
-def mesh_thresholds(mesh: Mesh, cfg: RemeshConfig) -> tuple[np.ndarray, np.ndarray]:
+def mesh_thresholds(
+    mesh: Mesh, cfg: RemeshConfig, min_length: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """:func:`vertex_thresholds` from the mesh's ``ref_len`` and (if enabled) ``density``.
 
     Raises:
@@ -69,7 +79,7 @@ def mesh_thresholds(mesh: Mesh, cfg: RemeshConfig) -> tuple[np.ndarray, np.ndarr
             f"mesh attribute 'ref_len': expected shape (V={mesh.V}, 1) for remeshing, got {got}"
         )
     density = mesh.attrs.get("density") if cfg.use_density else None
-    return vertex_thresholds(ref, density, cfg.epsilon, cfg.density_floor)
+    return vertex_thresholds(ref, density, cfg.epsilon, cfg.density_floor, min_length)
 
 
 def edge_mean(per_vertex: np.ndarray, edges: np.ndarray) -> np.ndarray:
