@@ -402,7 +402,12 @@ class RefineConfig:
             the training views (the footprint of ``min_edge_pixels``; 0 = only
             ``remesh.density_floor`` bounds it): a vertex colour finer than a pixel has
             nothing in the photos to fit, yet each such vertex costs every step. In
-            stats.json as ``edge_limits_active["telc_min"]``.
+            stats.json as ``edge_limits_active["telc_min"]``. 24 views, 300 steps, 1 px
+            against 0 (one run each): 128² coarse start band 0.00128 -> 0.00127 with
+            16.3k -> 14.1k vertices, bumpy 0.00097 -> 0.00099 (33.0k -> 25.8k), cup 0.00657
+            -> 0.00632 (30.6k -> 23.2k), good start band 0.00095 -> 0.00096, cup 0.01850 ->
+            0.01852 (33.2k -> 24.5k), PSNR within 0.1 dB; at 256² the reference edge is 2.6-3.2
+            px and texture seldom reaches 1 px (bumpy 40k -> 39k vertices, 0.00049 both).
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
@@ -444,7 +449,7 @@ class RefineConfig:
     edge_limits: tuple[float, float] = (0.004, 0.04)
     init_edge: float = 0.0
     min_edge_pixels: float = 2.0
-    telc_min_pixels: float = 0.0
+    telc_min_pixels: float = 1.0
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
