@@ -413,7 +413,11 @@ class RefineConfig:
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
         visibility_every: redo the per-vertex view counts (which vertices no training view
             sees, for ``optim.extend_unseen``) every n remesh calls; in between they are
-            carried through the remesher like any column (0 = only carry them).
+            carried through the remesher like any column (0 = only carry them). Each
+            redo renders every training view; 5 (with density_every's schedule) against 1,
+            24 views 256², 300 steps, one run each: band Chamfer 0.00066 -> 0.00068, bumpy
+            0.00049 -> 0.00051, cup 0.00880 -> 0.00855, with the visibility share of the
+            run 12 % -> 2 %.
         checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
         seed: seed of the per-step choice of training views (remeshing draws from
             ``remesh.seed``; render noise from the step number).
@@ -453,7 +457,7 @@ class RefineConfig:
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
-    visibility_every: int = 1
+    visibility_every: int = 5
     checkpoint_every: int = 100
     seed: int = 0
     background: str = "auto"
