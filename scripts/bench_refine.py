@@ -708,9 +708,9 @@ EDGE_LIMITS = ((0.016, 0.16), (0.008, 0.08), (0.004, 0.04), (0.002, 0.02))
 
 def section_limits(args, root) -> tuple[list, str]:
     """Table 6 analogue (band): vertex count and Chamfer vs the edge limits, without and
-    with the pixel floor (``min_edge_pixels`` 0 and the preset's), active bounds from
-    stats.json's ``edge_limits_active``; the reference length starts at the pair's
-    geometric mean so that the limits act within a short run."""
+    with the pixel bounds (``min_edge_pixels`` and ``telc_min_pixels`` 0, and the preset's),
+    active bounds from stats.json's ``edge_limits_active``; the reference length starts at
+    the pair's geometric mean so that the limits act within a short run."""
     cap, init, gt = scene("band", root, args.views, args.res)
     renderer = MeshRenderer([v.camera for v in cap.views])
     rows = []
@@ -718,15 +718,19 @@ def section_limits(args, root) -> tuple[list, str]:
         for lo, hi in EDGE_LIMITS:
             cfg = config.preset("synthetic")
             cfg.iterations, cfg.min_edge_pixels = args.iterations, floor
+            if not floor:  # without pixel bounds: texture may shorten edges below a pixel too
+                cfg.telc_min_pixels = 0.0
             cfg.edge_limits, cfg.init_edge = (lo, hi), (lo * hi) ** 0.5
             res = refine(cap, init, cfg, progress=False, renderer=renderer)
             act = res.stats["edge_limits_active"]
             row = {"edge_limits": f"{lo:g}-{hi:g}", "min_edge_pixels": floor}
+            row["telc_min_pixels"] = cfg.telc_min_pixels
             row.update(active_lo=act["lo_frac"], active_hi=act["hi_frac"], lo_from=act["lo_source"])
             row.update(vertices=res.mesh.V, cd=chamfer(res.mesh, gt)["mean"])
             rows.append(row)
             print(f"[limits] {row}", flush=True)
-    cols = ["edge_limits", "min_edge_pixels", "active_lo", "active_hi", "lo_from", "vertices", "cd"]
+    cols = ["edge_limits", "min_edge_pixels", "telc_min_pixels", "active_lo", "active_hi"]
+    cols += ["lo_from", "vertices", "cd"]
     return rows, table(rows, cols, "Edge limits (band; fractions of the diagonal)")
 
 

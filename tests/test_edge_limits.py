@@ -92,6 +92,7 @@ def test_vertex_count_follows_the_edge_limits(tmp_path, mi):
         cfg = config.preset("fast")
         cfg.iterations, cfg.remesh_every, cfg.checkpoint_every = 20, 2, 0
         cfg.edge_limits, cfg.min_edge_pixels, cfg.init_edge = (lo, hi), 0.0, (lo * hi) ** 0.5
+        cfg.telc_min_pixels = 0.0  # no pixel bound at all: the limits alone act
         res = refine(cap, init, cfg, progress=False, renderer=renderer)
         lim = res.stats["edge_limits_active"]
         assert (lim["lo_frac"], lim["hi_frac"]) == pytest.approx((lo, hi))
