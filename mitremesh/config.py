@@ -406,8 +406,9 @@ class RefineConfig:
             against 0 (one run each): 128² coarse start band 0.00128 -> 0.00127 with
             16.3k -> 14.1k vertices, bumpy 0.00097 -> 0.00099 (33.0k -> 25.8k), cup 0.00657
             -> 0.00632 (30.6k -> 23.2k), good start band 0.00095 -> 0.00096, cup 0.01850 ->
-            0.01852 (33.2k -> 24.5k), PSNR within 0.1 dB; at 256² the reference edge is 2.6-3.2
-            px and texture seldom reaches 1 px (bumpy 40k -> 39k vertices, 0.00049 both).
+            0.01852 (33.2k -> 24.5k), PSNR within 0.1 dB; at 256² the reference edge is
+            2.6-3.2 px and texture seldom reaches 1 px (bumpy: 40k vertices and 0.00049 in
+            the last round's run, 38.7k and 0.00049 with the bound).
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
