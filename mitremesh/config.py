@@ -479,6 +479,12 @@ class RefineConfig:
     def __post_init__(self) -> None:
         if isinstance(self.iterations, int) and self.iterations < 1:
             raise ConfigError(f"iterations: expected >= 1, got {self.iterations}")
+        if isinstance(self.views_per_step, int) and self.views_per_step < 1:
+            raise ConfigError(f"views_per_step: expected >= 1, got {self.views_per_step}")
+        for key in ("remesh_every", "density_every", "visibility_every", "checkpoint_every"):
+            n = getattr(self, key)
+            if isinstance(n, int) and n < 0:
+                raise ConfigError(f"{key}: expected >= 0 (0 = off), got {n}")
         if isinstance(self.coarse_until, (int, float)) and not 0 <= self.coarse_until <= 1:
             raise ConfigError(f"coarse_until: expected a share in [0, 1], got {self.coarse_until}")
         cd = self.coarse_downscale
