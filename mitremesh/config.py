@@ -299,6 +299,18 @@ class OptimConfig:
             Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143-0.0152;
             good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.3 %, cup -0.7 -> -3.4 %;
             masked PSNR higher on five of the six.
+        smooth_coarse_power: in the coarse phase (``coarse_until``) λ is ``smooth_lambda``
+            times ``coarse_downscale`` to this power. 2 keeps the smoothing radius the same
+            in pixels of each level (a coarse pixel spans ``coarse_downscale`` fine ones and
+            λ is about the squared radius in edges), so the coarse phase moves the surface
+            in broad, coherent steps: the parts the photos hardly constrain (a uniformly
+            coloured inner wall) follow the constrained ones around them instead of
+            keeping the initial mesh's offset; 0 uses ``smooth_lambda`` throughout.
+            24 views 256², 300 steps, coarse start (coarse phase on), one run each,
+            0 -> 2: cup Chamfer 0.00857 -> 0.00765 (its inner wall 0.0180 -> 0.0149 mean
+            distance), band 0.00066 -> 0.00067, bumpy 0.00050 -> 0.00051; masked PSNR
+            28.83 -> 28.41, 34.60 -> 34.57, 36.65 -> 36.66. A good start skips the coarse
+            phase, so this applies to coarse starts only.
         smooth_gradient: also smooth the gradient with the same (I + λL)⁻¹ before the
             moments (LargeSteps' gradient in u = (I + λL)x). Measured with ``step_floor``
             0.05 (24 views 128², 150 steps, coarse start): band Chamfer 0.00743 -> 0.00540,
@@ -353,6 +365,7 @@ class OptimConfig:
     gain: float = 0.0
     w_lap: float = 0.0
     smooth_lambda: float = 10.0
+    smooth_coarse_power: float = 2.0
     smooth_gradient: bool = True
     step_floor: float = 0.05
     extend_unseen: bool = True
@@ -365,6 +378,8 @@ class OptimConfig:
     decay_final: float = 0.1
 
     def __post_init__(self) -> None:
+        if isinstance(self.smooth_coarse_power, int | float) and self.smooth_coarse_power < 0:
+            raise ConfigError(f"smooth_coarse_power: expected >= 0, got {self.smooth_coarse_power}")
         if isinstance(self.unseen_own, int | float) and self.unseen_own < 0:
             raise ConfigError(f"unseen_own: expected >= 0, got {self.unseen_own}")
         if isinstance(self.position_ema, int | float) and not 0 <= self.position_ema < 1:

@@ -120,6 +120,35 @@ def test_coarse_phase_renders_the_first_steps_at_the_smaller_size(loaded, monkey
             RefineConfig(**bad)
 
 
+def test_coarse_phase_smooths_the_step_on_its_pixel_scale(loaded, monkeypatch):
+    """optim.smooth_coarse_power 2: the step smoother of the coarse phase (steps 1-3 of 6,
+    downscale 2) has λ = 4·smooth_lambda, from step 4 on smooth_lambda, also where no
+    remesh falls on the phase boundary; power 0 keeps smooth_lambda throughout."""
+    import mitremesh.optimize.refine as refine_mod
+
+    cap, init, _, renderer = loaded
+    lams = []
+    real = refine_mod.AdaptiveOptimizer.step_positions
+
+    def recording(self, state, grad, lap, smoother=None, extension=None):
+        lams.append(smoother.lam)
+        return real(self, state, grad, lap, smoother, extension)
+
+    monkeypatch.setattr(refine_mod.AdaptiveOptimizer, "step_positions", recording)
+    cfg = _small_cfg(6)
+    cfg.remesh_every = 0  # no remesh: the switch itself rebuilds the smoother
+    cfg.coarse_min_error_px = 0.0
+    refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    lam = cfg.optim.smooth_lambda
+    assert lams == [4 * lam] * 3 + [lam] * 3
+    lams.clear()
+    cfg.optim.smooth_coarse_power = 0.0
+    refine_mod.refine(cap, init, cfg, progress=False, renderer=renderer)
+    assert lams == [lam] * 6
+    with pytest.raises(ConfigError, match="smooth_coarse_power"):
+        config.OptimConfig(smooth_coarse_power=-1.0)
+
+
 def test_refinement_improves_chamfer_and_psnr(loaded):
     from mitremesh.metrics import chamfer
     from mitremesh.optimize.refine import refine

@@ -376,7 +376,7 @@ def _topology_changed(run: _Run, resumed: bool = False) -> None:
     are kept as the state column ``SMOOTH_NORMALS`` so that a resumed run (``resumed``)
     rebuilds exactly the smoother the interrupted one was using.
     """
-    state, lam = run.state, run.cfg.optim.smooth_lambda
+    state, lam = run.state, _smooth_lambda(run)
     run.reg = Regularizer(state.V, state.faces)
     run.smoother = None
     if lam > 0:
@@ -388,6 +388,15 @@ def _topology_changed(run: _Run, resumed: bool = False) -> None:
     seen = state.attrs.get(VIEWS_SEEN)
     if run.cfg.optim.extend_unseen and seen is not None:
         run.extension = HarmonicExtension(state.V, state.faces, seen[:, 0] <= 0)
+
+
+def _smooth_lambda(run: _Run) -> float:
+    """λ of the step smoother for the step about to run: ``optim.smooth_lambda`` at full
+    size, times ``coarse_downscale ** optim.smooth_coarse_power`` in the coarse phase."""
+    lam = run.cfg.optim.smooth_lambda
+    if run.done < run.coarse_steps:
+        lam *= float(run.cfg.coarse_downscale) ** run.cfg.optim.smooth_coarse_power
+    return lam
 
 
 def _update_density(run: _Run) -> None:
@@ -426,6 +435,8 @@ def _loop(run: _Run, progress: bool) -> None:
                 with hold.critical():
                     _commit(run, d_pos, d_col, terms)
                     _remesh_phase(run)
+                    if run.smoother is not None and run.smoother.lam != _smooth_lambda(run):
+                        _topology_changed(run)  # the coarse phase ended between remeshes
                     if cfg.checkpoint_every > 0 and run.done % cfg.checkpoint_every == 0:
                         _checkpoint(run)
             bar.set_postfix(loss=f"{terms['total']:.4f}", V=run.state.V)
