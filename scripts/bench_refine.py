@@ -40,7 +40,10 @@ Sections (each optional):
   ``worst_cd_ratio_vs_largesteps`` (max over scenes of ours / theirs),
   ``worst_psnr_gain_vs_largesteps_db`` (min of ours − theirs) and
   ``scale_max_rel_cd_diff`` (ours on band in world units × ``--scales`` vs × 1, Chamfer
-  divided by the scale; also ``scale_max_psnr_diff_db``).
+  divided by the scale; also ``scale_max_psnr_diff_db``): means over ``--scale-repeats``
+  runs per scale, with the PSNR spread of the × 1 runs (``scale_psnr_spread_of_repeats_db``)
+  as the noise floor: repeated runs differ because the LLVM backend's parallel reductions
+  sum in a varying order (with one thread they are bitwise equal).
 
 Usage::
 
@@ -622,22 +625,36 @@ def scaled_capture(cap, init: Mesh, gt: Mesh, s: float) -> tuple:
     return replace(cap, views=views), scale(init), scale(gt)
 
 
-def scale_rows(args, root, ours_band: dict) -> list[dict]:
-    """Ours on ``band`` in world units × each of ``args.scales`` vs × 1 (Chamfer / scale)."""
+def scale_rows(args, root, ours_band: dict) -> tuple[list[dict], float]:
+    """Ours on ``band`` in world units × 1 and × each of ``args.scales``, ``args.scale_repeats``
+    runs each (the × 1 row reuses ``ours_band`` as its first run); Chamfer divided by the
+    scale. Two runs of the same settings differ (the parallel float reductions of the LLVM
+    backend sum in a varying order and the remesher amplifies it), so the rows compare means
+    and the spread of the × 1 runs is returned as the noise floor."""
     cap, init, gt = scene("band", root, args.views, args.baseline_res)
-    rows = [dict(scale=1.0, cd=ours_band["cd_refined"], psnr=ours_band["psnr_refined"])]
-    for s in args.scales:
-        cfg = config.preset("synthetic")
-        cfg.iterations = args.iterations
-        r = run_one(*scaled_capture(cap, init, gt, s), cfg)
-        rows.append(dict(scale=s, cd=r["cd_refined"] / s, psnr=r["psnr_refined"]))
-        print(
-            f"[baseline] band ×{s:g} (ours): CD/scale {rows[-1]['cd']:.5f}, PSNR {r['psnr_refined']:.2f}"
-        )
+    runs = {1.0: [(ours_band["cd_refined"], ours_band["psnr_refined"])]}
+    for s in [1.0, *args.scales]:
+        runs.setdefault(s, [])
+        while len(runs[s]) < args.scale_repeats:
+            cfg = config.preset("synthetic")
+            cfg.iterations = args.iterations
+            c, i, g = scaled_capture(cap, init, gt, s)
+            r = run_one(c, i, g, cfg)
+            runs[s].append((r["cd_refined"] / s, r["psnr_refined"]))
+            print(
+                f"[baseline] band ×{s:g} (ours) run {len(runs[s])}: CD/scale "
+                f"{runs[s][-1][0]:.5f}, PSNR {r['psnr_refined']:.2f}",
+                flush=True,
+            )
+    rows = []
+    for s, rs in runs.items():
+        cd, psnr = np.mean(rs, axis=0)
+        rows.append(dict(scale=s, runs=len(rs), cd=cd, psnr=psnr, psnr_runs=[r[1] for r in rs]))
     for r in rows:
         r["rel_cd_diff"] = abs(r["cd"] / rows[0]["cd"] - 1.0)
         r["psnr_diff_db"] = abs(r["psnr"] - rows[0]["psnr"])
-    return rows
+    one = [r[1] for r in runs[1.0]]
+    return rows, (max(one) - min(one) if len(one) > 1 else float("nan"))
 
 
 def section_baseline(args, root) -> tuple[dict, str]:
@@ -669,12 +686,14 @@ def section_baseline(args, root) -> tuple[dict, str]:
     ours_band = next((r for r in rows if r["scene"] == "band"), None)
     if ours_band is None:
         raise SystemExit("the baseline section's scale rows need 'band' in --scenes")
-    scales = scale_rows(args, root, {k[5:]: v for k, v in ours_band.items() if k[:5] == "ours_"})
+    ours_band = {k[5:]: v for k, v in ours_band.items() if k[:5] == "ours_"}
+    scales, spread = scale_rows(args, root, ours_band)
     res = {
         "worst_cd_ratio_vs_largesteps": max(r["cd_ratio"] for r in rows),
         "worst_psnr_gain_vs_largesteps_db": min(r["psnr_gain_db"] for r in rows),
         "scale_max_rel_cd_diff": max(r["rel_cd_diff"] for r in scales),
         "scale_max_psnr_diff_db": max(r["psnr_diff_db"] for r in scales),
+        "scale_psnr_spread_of_repeats_db": spread,
         "selection": "best Chamfer over the λ × lr grid, per scene",
         "rows": rows,
         "grid": grid,
@@ -696,9 +715,11 @@ def section_baseline(args, root) -> tuple[dict, str]:
     ]
     md += table(grid, gcols, "LargeSteps grid (chosen: lowest Chamfer per scene)")
     md += table(
-        scales, ["scale", "cd", "rel_cd_diff", "psnr", "psnr_diff_db"], "Scale (band, ours)"
+        scales,
+        ["scale", "runs", "cd", "rel_cd_diff", "psnr", "psnr_diff_db"],
+        f"Scale (band, ours; means; PSNR spread of the × 1 runs {spread:.2f} dB)",
     )
-    top = [k for k in res if k.startswith(("worst_", "scale_max"))]
+    top = [k for k in res if k.startswith(("worst_", "scale_"))]
     md += "\n" + "\n".join(f"- {k}: {res[k]:.4g}" for k in top) + "\n"
     return res, md
 
@@ -762,14 +783,20 @@ def main(argv=None) -> int:
     p.add_argument("--ls-lrs", type=float, nargs="+", default=[0.001, 0.002, 0.005])
     p.add_argument("--ls-color-lrs", type=float, nargs="+", default=[0.005])
     p.add_argument("--scales", type=float, nargs="+", default=[0.1, 10.0])
+    p.add_argument(
+        "--scale-repeats", type=int, default=2, help="runs per scale row (their mean compared)"
+    )
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
     p.add_argument("--quick", action="store_true", help="small settings (< 5 minutes)")
     args = p.parse_args(argv)
+    if args.scale_repeats < 1:
+        p.error(f"--scale-repeats must be >= 1, got {args.scale_repeats}")
     if args.quick:
         args.views, args.res, args.iterations, args.scenes = 24, 64, 80, ["band"]
         args.speed_iterations, args.speed_faces, args.real_iterations = 30, 20_000, 5
         args.baseline_res, args.ls_lambdas, args.ls_lrs = 48, [10.0], [0.002, 0.005]
+        args.scale_repeats = 1
     results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
     text = ""
     for sec in args.sections:
@@ -785,7 +812,7 @@ def main(argv=None) -> int:
         res, md = fn(args, args.root)
         results[sec] = res
         if sec == "baseline":  # its headline keys also at the top level
-            results.update({k: v for k, v in res.items() if k.startswith(("worst_", "scale_max"))})
+            results.update({k: v for k, v in res.items() if k.startswith(("worst_", "scale_"))})
         text += md
     print(text)
     if args.json:

@@ -63,6 +63,35 @@ def _scaled(cap, mesh, s: float):
     return out, Mesh(mesh.positions * s, mesh.faces.copy(), dict(mesh.attrs))
 
 
+def test_the_first_steps_are_scale_equivariant(tmp_path):
+    """Two deterministic steps in world units × 0.1 and × 10 move every vertex as the × 1
+    run does, scaled: mean difference < 1 % of the mean motion (measured 0.3 % and 0.1 %,
+    ray offsets and float rounding; a Laplacian weight growing with size², the old
+    behaviour, gives 2 % and 100 %). Later steps part like runs with different seeds."""
+    from mitremesh import config
+    from mitremesh.io.meshes import load_mesh
+    from mitremesh.optimize.refine import refine
+    from mitremesh.pipeline import load_capture
+    from mitremesh.scenegen import SceneConfig, make_scene
+
+    meta = make_scene("band", tmp_path, SceneConfig(views=16, resolution=48, spp=2))
+    cap0 = load_capture(tmp_path)
+    init0 = load_mesh(tmp_path / meta["init_mesh"])
+    moved = {}
+    for s in (1.0, 0.1, 10.0):
+        cap, init = _scaled(cap0, init0, s)
+        cfg = config.preset("fast")
+        cfg.iterations, cfg.deterministic = 2, True
+        res = refine(cap, init, cfg, progress=False)
+        assert res.mesh.V == init0.V  # no remesh within two steps
+        moved[s] = res.mesh.positions / s - init0.positions
+    motion = np.linalg.norm(moved[1.0], axis=1).mean()
+    assert motion > 1e-4 * np.linalg.norm(np.ptp(init0.positions, axis=0))
+    for s in (0.1, 10.0):
+        diff = np.linalg.norm(moved[s] - moved[1.0], axis=1).mean()
+        assert diff < 0.01 * motion, (s, diff / motion)
+
+
 @pytest.mark.slow
 def test_refine_is_scale_invariant(mi, tmp_path):
     """World units × 0.1 and × 10: the same relative Chamfer distance and masked PSNR."""
