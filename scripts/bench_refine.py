@@ -41,9 +41,9 @@ Sections (each optional):
   ``worst_psnr_gain_vs_largesteps_db`` (min of ours − theirs) and
   ``scale_max_rel_cd_diff`` (ours on band in world units × ``--scales`` vs × 1, Chamfer
   divided by the scale; also ``scale_max_psnr_diff_db``): means over ``--scale-repeats``
-  runs per scale, with the PSNR spread of the × 1 runs (``scale_psnr_spread_of_repeats_db``)
-  as the noise floor: repeated runs differ because the LLVM backend's parallel reductions
-  sum in a varying order (with one thread they are bitwise equal).
+  runs per scale (seeds 0..N-1), with the PSNR spread of the × 1 runs
+  (``scale_psnr_spread_of_repeats_db``) as the noise floor: a run is chaotic, float
+  rounding parts trajectories like different seeds.
 
 Usage::
 
@@ -627,10 +627,12 @@ def scaled_capture(cap, init: Mesh, gt: Mesh, s: float) -> tuple:
 
 def scale_rows(args, root, ours_band: dict) -> tuple[list[dict], float]:
     """Ours on ``band`` in world units × 1 and × each of ``args.scales``, ``args.scale_repeats``
-    runs each (the × 1 row reuses ``ours_band`` as its first run); Chamfer divided by the
-    scale. Two runs of the same settings differ (the parallel float reductions of the LLVM
-    backend sum in a varying order and the remesher amplifies it), so the rows compare means
-    and the spread of the × 1 runs is returned as the noise floor."""
+    runs each, run k with view and remesh seed k (the × 1 row reuses ``ours_band``, seed 0,
+    as its first run); Chamfer divided by the scale. A run is chaotic: the first steps at
+    × 0.1 and × 10 match × 1 to float rounding (tests/test_smoothing.py), but rounding (and
+    the LLVM backend's parallel sums, whose order varies) parts the trajectories like
+    different seeds within tens of steps, so the rows compare means over seeds and the PSNR
+    spread of the × 1 runs is returned as the noise floor."""
     cap, init, gt = scene("band", root, args.views, args.baseline_res)
     runs = {1.0: [(ours_band["cd_refined"], ours_band["psnr_refined"])]}
     for s in [1.0, *args.scales]:
@@ -638,6 +640,7 @@ def scale_rows(args, root, ours_band: dict) -> tuple[list[dict], float]:
         while len(runs[s]) < args.scale_repeats:
             cfg = config.preset("synthetic")
             cfg.iterations = args.iterations
+            cfg.seed = cfg.remesh.seed = len(runs[s])  # run k: seed k (the × 1 reuse: 0)
             c, i, g = scaled_capture(cap, init, gt, s)
             r = run_one(c, i, g, cfg)
             runs[s].append((r["cd_refined"] / s, r["psnr_refined"]))
@@ -784,7 +787,10 @@ def main(argv=None) -> int:
     p.add_argument("--ls-color-lrs", type=float, nargs="+", default=[0.005])
     p.add_argument("--scales", type=float, nargs="+", default=[0.1, 10.0])
     p.add_argument(
-        "--scale-repeats", type=int, default=2, help="runs per scale row (their mean compared)"
+        "--scale-repeats",
+        type=int,
+        default=4,
+        help="runs per scale row, seeds 0..N-1 (their mean compared)",
     )
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
