@@ -610,12 +610,7 @@ def scaled_capture(cap, init: Mesh, gt: Mesh, s: float) -> tuple:
     """The scene in world units × ``s``: camera translations, near/far and both meshes."""
     from dataclasses import replace
 
-    views = []
-    for v in cap.views:
-        c = v.camera
-        c2w = c.c2w.copy()
-        c2w[:3, 3] *= s
-        views.append(replace(v, camera=replace(c, c2w=c2w, near=c.near * s, far=c.far * s)))
+    views = [replace(v, camera=v.camera.in_units(s)) for v in cap.views]
 
     def scale(m: Mesh) -> Mesh:
         out = m.copy()

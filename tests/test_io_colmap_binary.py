@@ -140,11 +140,7 @@ def test_scene_units_scale_free(tmp_path):
     caps = []
     for s in (1.0, 10.0):
         root = tmp_path / f"x{s:g}"
-        scaled = []
-        for c in cams:
-            c2w = c.c2w.copy()
-            c2w[:3, 3] *= s
-            scaled.append(c.with_c2w(c2w))
+        scaled = [c.in_units(s) for c in cams]
         save_colmap(root / "sparse" / "0", scaled, names, binary=True, points=pts * s)
         for n in names:
             write_image(root / "images" / n, np.full((30, 40, 3), 0.5))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
@@ -53,12 +51,7 @@ def _scaled(cap, mesh, s: float):
     from mitremesh.io.capture import Capture, View
     from mitremesh.mesh import Mesh
 
-    def cam(c):
-        c2w = c.c2w.copy()
-        c2w[:3, 3] *= s
-        return dataclasses.replace(c, c2w=c2w, near=c.near * s, far=c.far * s)
-
-    views = [View(v.name, cam(v.camera), v.image, v.mask) for v in cap.views]
+    views = [View(v.name, v.camera.in_units(s), v.image, v.mask) for v in cap.views]
     out = Capture(views, list(cap.train_ids), list(cap.test_ids), cap.root, dict(cap.meta))
     return out, Mesh(mesh.positions * s, mesh.faces.copy(), dict(mesh.attrs))
 

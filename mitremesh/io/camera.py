@@ -141,6 +141,13 @@ class Camera:
     def with_c2w(self, c2w: np.ndarray) -> Camera:
         return replace(self, c2w=np.asarray(c2w, dtype=np.float64))
 
+    def in_units(self, s: float) -> Camera:
+        """The same camera for the scene in world units × ``s``: its centre and clip
+        distances scale, its orientation and intrinsics do not."""
+        c2w = self.c2w.copy()
+        c2w[:3, 3] *= s
+        return replace(self, c2w=c2w, near=self.near * s, far=self.far * s)
+
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
     """(4, 4) OpenCV-axes camera-to-world looking from ``eye`` at ``target``."""
