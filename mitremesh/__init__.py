@@ -8,8 +8,13 @@ not import mitsuba until a rendering function is called.
 from __future__ import annotations
 
 import importlib
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
 
-__version__ = "0.1.0"
+try:  # the one version number lives in pyproject.toml; the installed metadata carries it
+    __version__ = _dist_version("mitremesh")
+except PackageNotFoundError:  # pragma: no cover - a source tree that was never installed
+    __version__ = "0+unknown"
 
 # public name -> "module:attribute"
 _API = {

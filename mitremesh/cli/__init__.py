@@ -17,6 +17,7 @@ import pkgutil
 import sys
 from pathlib import Path
 
+from .. import __version__
 from ..errors import InputError
 
 
@@ -37,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Texture-guided mesh refinement by differentiable rendering (Mitsuba 3).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {__version__}", help="print the version"
+    )
     parser.add_argument(
         "--variant",
         default=None,
