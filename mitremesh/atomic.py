@@ -1,11 +1,14 @@
 """Atomic file writes: outputs never appear half-written and inputs are never clobbered.
 
 Files get the permissions a plain ``open(path, "w")`` would give them (``0o666 & ~umask``),
-not the owner-only 0600 of :func:`tempfile.mkstemp`, so outputs can be shared.
+not the owner-only 0600 of :func:`tempfile.mkstemp`, so outputs can be shared. A write that
+fails (disk full, read-only file system, no permission) removes its temporary file and
+raises :class:`~mitremesh.errors.WriteError` naming the file it was writing and the reason.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
@@ -13,7 +16,24 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, WriteError
+
+#: errno -> the reason a write failed, in words (:func:`write_error`).
+_WRITE_REASONS = {
+    errno.ENOSPC: "disk full (no space left on device)",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.EFBIG: "file too large for this file system",
+    errno.EIO: "input/output error",
+}
+
+
+def write_error(exc: OSError, path: str | os.PathLike) -> WriteError:
+    """The :class:`WriteError` for ``exc`` raised while writing ``path`` (reason in words)."""
+    reason = _WRITE_REASONS.get(exc.errno) or exc.strerror or str(exc)
+    return WriteError(exc.errno or errno.EIO, f"cannot write: {reason}", str(path))
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
@@ -32,18 +52,27 @@ def default_file_mode() -> int:
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Raises:
+        WriteError: the folder or the file could not be written (the temporary file is
+            removed; the message names ``path`` and the reason, e.g. disk full).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+            fh.flush()
             os.fchmod(fh.fileno(), default_file_mode())
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as e:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError) and not isinstance(e, WriteError):
+            raise write_error(e, path) from None
         raise
 
 

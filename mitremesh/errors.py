@@ -13,3 +13,11 @@ class InputError(ValueError):
 
 class FormatError(InputError):
     """A file could not be parsed or holds fields of the wrong shape/type/range."""
+
+
+class WriteError(OSError):
+    """An output file could not be written (disk full, read-only, no permission).
+
+    ``filename`` is the file being written and ``strerror`` the reason in words; the CLI
+    prints it as one line, exit code 2. Not an :class:`InputError`: the inputs were fine.
+    """

@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..atomic import default_file_mode, write_bytes_atomic
+from ..atomic import default_file_mode, write_bytes_atomic, write_error
 from ..errors import FormatError, InputError
 
 log = logging.getLogger(__name__)
@@ -56,7 +56,7 @@ def _read_exr_openexr(path: Path) -> np.ndarray:
         with exr.File(str(path)) as f:
             channels = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
     except Exception as e:  # the binding raises plain Exceptions for corrupt files
-        raise FormatError(f"{path}: cannot read EXR ({e})") from e
+        raise FormatError(f"{path}: cannot read EXR, damaged or truncated? ({e})") from e
     for key in ("RGBA", "RGB"):
         if key in channels:
             return channels[key].astype(np.float32)
@@ -78,15 +78,18 @@ def _write_exr_openexr(path: Path, image: np.ndarray) -> None:
             raise InputError(f"{path}: EXR images need 1, 3 or 4 channels, got {image.shape}")
         channels = {names: image if image.shape[2] > 1 else image[..., 0]}
     header = {"compression": exr.ZIP_COMPRESSION, "type": exr.scanlineimage}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".exr")
-    os.close(fd)
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".exr")
+        os.close(fd)
         with exr.File(header, channels) as f:
             f.write(tmp)
         os.chmod(tmp, default_file_mode())  # mkstemp's 0600 -> what open() would give
         os.replace(tmp, path)
+    except OSError as e:
+        raise write_error(e, path) from None
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
 
 
@@ -114,13 +117,51 @@ def read_raw(path: str | os.PathLike) -> np.ndarray:
     if path.suffix.lower() == ".exr":
         _need_exr(path)
         return _read_exr_openexr(path)
+    cut = cut_short(path)
+    if cut is not None:
+        raise FormatError(f"{path}: truncated or damaged image ({cut}); expected a complete file")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise FormatError(f"{path}: not a readable image (corrupt or unsupported format)")
+        raise FormatError(f"{path}: not a readable image (damaged, truncated or unsupported format)")
     if img.ndim == 3:
         code = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}.get(img.shape[2])
         img = cv2.cvtColor(img, code) if code is not None else img
     return img
+
+
+#: the bytes a complete file of the format ends with: JPEG's end-of-image marker, PNG's
+#: IEND chunk. OpenCV decodes a JPEG cut short as grey with only a printed warning.
+END_MARKERS = {".jpg": b"\xff\xd9", ".jpeg": b"\xff\xd9", ".png": b"IEND\xaeB`\x82"}
+
+
+def cut_short(path: str | os.PathLike) -> str | None:
+    """Why the JPEG or PNG file ``path`` is incomplete, or None when it is whole.
+
+    A file that ends with its format's end marker (zero padding allowed) is whole. One that
+    does not (cut short, or with data appended after the image, as some cameras write) is
+    decoded by Pillow, which fails on missing image data; other formats return None (their
+    decoders refuse damaged files themselves).
+    """
+    path = Path(path)
+    marker = END_MARKERS.get(path.suffix.lower())
+    if marker is None:
+        return None
+    with open(path, "rb") as fh:
+        size = fh.seek(0, os.SEEK_END)
+        fh.seek(max(0, size - 4096))
+        tail = fh.read()
+    if tail.rstrip(b"\0").endswith(marker):
+        return None
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with scikit-image
+        return f"it ends after {size} bytes without its end marker"
+    try:
+        with Image.open(path) as im:
+            im.load()
+    except Exception as e:  # "image file is truncated (282 bytes not processed)", ...
+        return f"it ends after {size} bytes without its end marker: {e}"
+    return None
 
 
 def to_float(img: np.ndarray) -> np.ndarray:
