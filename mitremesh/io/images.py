@@ -139,8 +139,8 @@ def cut_short(path: str | os.PathLike) -> str | None:
 
     A file that ends with its format's end marker (zero padding allowed) is whole. One that
     does not (cut short, or with data appended after the image, as some cameras write) is
-    decoded by Pillow, which fails on missing image data; other formats return None (their
-    decoders refuse damaged files themselves).
+    decoded by Pillow, which reports missing image data as truncated; other formats return
+    None (their decoders refuse damaged files themselves).
     """
     path = Path(path)
     marker = END_MARKERS.get(path.suffix.lower())
@@ -160,8 +160,9 @@ def cut_short(path: str | os.PathLike) -> str | None:
         with Image.open(path) as im:
             im.load()
     except Exception as e:  # "image file is truncated (282 bytes not processed)", ...
-        return f"it ends after {size} bytes without its end marker: {e}"
-    return None
+        if "truncated" in str(e):
+            return f"it ends after {size} bytes without its end marker: {e}"
+    return None  # whole, or not such an image at all (left to the decoder's own error)
 
 
 def to_float(img: np.ndarray) -> np.ndarray:
