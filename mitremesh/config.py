@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import sys
 import types
 import typing
@@ -73,8 +74,9 @@ def from_dict(cls: type[T], data: dict, source: str = "config") -> T:
             kwargs[key] = _coerce(value, hint, f"{source}.{key}")
     try:
         return cls(**kwargs)
-    except ConfigError as e:
-        raise ConfigError(f"{source}: {e}") from None
+    except ConfigError as e:  # "<field>: expected ..." -> "<source>.<field>: expected ..."
+        joined = "." if str(e).split(":")[0] in names else ": "
+        raise ConfigError(f"{source}{joined}{e}") from None
 
 
 def _dataclass_of(hint: Any) -> type | None:
@@ -157,6 +159,48 @@ def load(cls: type[T], path: str | os.PathLike) -> T:
 # ---------------------------------------------------------------------------------------
 # Concern dataclasses. Lengths are in units of the scene size (bounding-box diagonal)
 # unless a field says otherwise, so presets transfer between scenes.
+#: a range rule: ">= 0", "> 0", "in [0, 1)", ... optionally followed by a note "(0 = off)"
+_RULE = re.compile(
+    r"(?:(?P<op>>=|>) (?P<lim>[-\d.e]+)"
+    r"|in (?P<lb>[\[(])(?P<lo>[-\d.e]+), (?P<hi>[-\d.e]+)(?P<rb>[\])]))( \(.+\))?"
+)
+
+
+def in_range(value: float, rule: str) -> bool:
+    """True when the finite number ``value`` satisfies ``rule`` (see :func:`check_ranges`)."""
+    m = _RULE.fullmatch(rule)
+    if m is None:
+        raise ValueError(f"bad range rule {rule!r}")
+    if not math.isfinite(value):
+        return False
+    if m["op"]:
+        lim = float(m["lim"])
+        return value >= lim if m["op"] == ">=" else value > lim
+    lo, hi = float(m["lo"]), float(m["hi"])
+    above = value >= lo if m["lb"] == "[" else value > lo
+    below = value <= hi if m["rb"] == "]" else value < hi
+    return above and below
+
+
+def check_ranges(obj: Any) -> None:
+    """Check the numeric fields of dataclass ``obj`` against the rules of its ``RANGES``.
+
+    ``RANGES`` maps a field to its one rule (``">= 1"``, ``"> 0"``, ``"in [0, 1)"``, each
+    optionally followed by a note such as ``"(0 = off)"``), which the field's docstring
+    states as "Allowed: <rule>.". Every value must also be finite (NaN and inf are
+    refused); a tuple field's rule holds for each element. Values of other types are left
+    to the type check of :func:`from_dict`.
+
+    Raises:
+        ConfigError: ``"<field>: expected <rule>, got <value>"`` for the first bad field.
+    """
+    for name, rule in getattr(type(obj), "RANGES", {}).items():
+        value = getattr(obj, name)
+        for v in value if isinstance(value, tuple) else (value,):
+            if isinstance(v, int | float) and not isinstance(v, bool) and not in_range(v, rule):
+                raise ConfigError(f"{name}: expected {rule}, got {value!r}")
+
+
 # ---------------------------------------------------------------------------------------
 
 
@@ -167,7 +211,7 @@ class RenderConfig:
     Attributes:
         variant: Mitsuba variant; None = the active one, else $MITREMESH_VARIANT or
             llvm_ad_rgb.
-        spp: samples per pixel of the interior (primal/colour) pass.
+        spp: samples per pixel of the interior (primal/colour) pass. Allowed: >= 1.
         spp_silhouette: samples of the projective silhouette pass per pixel of projected
             silhouette length (the MeshRenderer's count; rounded up to a power of two, at
             least 256 per view); 0 = no visibility gradients, interior terms only. 2:
@@ -175,11 +219,13 @@ class RenderConfig:
             position gradient's cosine to the reference is 0.9987 vs 0.9961 with 1 (and
             0.9917 for direct_projective), for no measurable time on a smooth mesh and
             +16 % per view on a noisy one (silhouette ~1.5x the image pixels).
+            Allowed: >= 0 (0 = off).
         silhouette_sampling: "stratified" (samples spread evenly along the silhouette;
             lower variance at the same cost) or "independent".
         background: RGB returned where no surface is hit.
         capacity_growth: vertex/face buffers are padded to the next power of this factor so
             that size changes do not recompile kernels; 1.0 disables padding (exact sizes).
+            Allowed: >= 1.
         normal_space: "world" or "camera" (OpenCV camera axes) for the rendered normals.
     """
 
@@ -191,6 +237,15 @@ class RenderConfig:
     capacity_growth: float = 1.25
     normal_space: Literal["world", "camera"] = "world"
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "spp": ">= 1",
+        "spp_silhouette": ">= 0 (0 = off)",
+        "capacity_growth": ">= 1",
+    }
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
 
 @dataclasses.dataclass
 class RemeshConfig:
@@ -198,9 +253,11 @@ class RemeshConfig:
 
     Attributes:
         epsilon: edge-length tolerance: lo = ref·(1-f)·(1-ε), hi = ref·(1-f)·(1+ε).
+            Allowed: in [0, 1).
         flip_every: run edge flips on every m-th remesh call (0 = never).
+            Allowed: >= 0 (0 = never).
         density_floor: lower bound of the factor (1-f), our deviation from the paper that
-            stops fully textured regions from splitting forever.
+            stops fully textured regions from splitting forever. Allowed: in [0, 1].
         use_density: TELC on/off (off = f ≡ 0, the ablation).
         density_cos: weight each view's density by c = cos(vertex normal, direction to the
             camera) and average the views with weights c
@@ -208,10 +265,13 @@ class RemeshConfig:
             surface's texture 1/c times denser than it is, which put vertices on surface
             seen only at grazing angles.
         max_vertices: hard cap on the vertex count (0 = unlimited).
+            Allowed: >= 0 (0 = unlimited).
         shortest_prob: probability that a flagged face nominates its shortest edge.
-        seed: RNG seed for nominations.
+            Allowed: in [0, 1].
+        seed: RNG seed for nominations. Allowed: >= 0.
         max_growth: one remesh call may grow the vertex count at most by this factor
             (0 = unlimited); with TELC it stops textured regions from exploding at once.
+            Allowed: >= 0 (0 = unlimited).
     """
 
     epsilon: float = 0.5
@@ -224,23 +284,41 @@ class RemeshConfig:
     seed: int = 0
     max_growth: float = 2.0
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "epsilon": "in [0, 1)",
+        "flip_every": ">= 0 (0 = never)",
+        "density_floor": "in [0, 1]",
+        "max_vertices": ">= 0 (0 = unlimited)",
+        "shortest_prob": "in [0, 1]",
+        "seed": ">= 0",
+        "max_growth": ">= 0 (0 = unlimited)",
+    }
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
 
 @dataclasses.dataclass
 class LossConfig:
     """Loss weights (DESIGN §7): L = λ_rgb·L_rgb + λ_geo·L_geo + λ_reg·L_reg (+ λ_mask·L_mask).
 
     Attributes:
-        w_rgb: λ_rgb; 0 disables the photometric loss (ablation "w/o RGB").
+        w_rgb: λ_rgb; 0 disables the photometric loss (ablation "w/o RGB"). Allowed: >= 0.
         w_geo: λ_geo on |n - n̂|₁ + |d - d̂|₁ against the initial mesh's pseudo-GT maps;
             0 disables it (ablation "w/o GEO"). Depth is divided by the scene diagonal.
+            Allowed: >= 0.
         w_reg: λ_reg on mean ‖Lv‖² + mean ‖N_f - N̄_f‖²; the Laplacian term is divided by
             the squared mean edge length so the weight does not depend on the scene scale.
+            Allowed: >= 0.
         w_mask: weight of the silhouette term mean |alpha - mask| where masks exist.
-        ssim_weight: share of (1 - SSIM) in L_rgb (the rest is L1).
+            Allowed: >= 0.
+        ssim_weight: share of (1 - SSIM) in L_rgb (the rest is L1). Allowed: in [0, 1].
         w_normal_consistency: relative weight of the normal-consistency part of L_reg.
+            Allowed: >= 0.
         rgb_mask_erode: pixels by which the mask is eroded for the photometric loss, so
             anti-aliased silhouette pixels (darkened by the background) do not pull the
             colours of grazing surfaces dark; the silhouette itself is fitted by w_mask.
+            Allowed: >= 0.
         geo_trust_px: (depth, normal) pixel scales h of the pseudo-GT terms' trust. The
             pseudo-GT maps are the initial mesh's own, so each term's weight is
             w_geo / (1 + (e / h)²), e the initial mesh's median silhouette error against
@@ -254,7 +332,7 @@ class LossConfig:
             of it (band 0.00102 -> 0.00101, cup -5.8 % -> -4.6 %), while without the terms
             the good band reached 0.00136 and the good cup got worse than its start.
             Silhouettes do not show a concavity's error: a visual hull fits its masks and
-            keeps the full weight.
+            keeps the full weight. Allowed: >= 0.
     """
 
     w_rgb: float = 3.0
@@ -266,10 +344,19 @@ class LossConfig:
     rgb_mask_erode: int = 1
     geo_trust_px: tuple[float, float] = (0.5, 1.5)
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "w_rgb": ">= 0",
+        "w_geo": ">= 0",
+        "w_reg": ">= 0",
+        "w_mask": ">= 0",
+        "ssim_weight": "in [0, 1]",
+        "w_normal_consistency": ">= 0",
+        "rgb_mask_erode": ">= 0",
+        "geo_trust_px": ">= 0",
+    }
+
     def __post_init__(self) -> None:
-        t = self.geo_trust_px
-        if isinstance(t, tuple) and (len(t) != 2 or any(not v >= 0 for v in t)):
-            raise ConfigError(f"geo_trust_px: expected (depth, normal) >= 0, got {t}")
+        check_ranges(self)
 
 
 @dataclasses.dataclass
@@ -277,13 +364,14 @@ class OptimConfig:
     """Palfinger's adaptive vertex step plus Adam on colours (DESIGN §6).
 
     Attributes:
-        lr: position step in units of each vertex's reference edge length.
-        lr_ramp: steps over which lr ramps up linearly from 0.
+        lr: position step in units of each vertex's reference edge length. Allowed: > 0.
+        lr_ramp: steps over which lr ramps up linearly from 0. Allowed: >= 0.
         betas: EMA factors (β1, β2) of the first and second gradient moments.
-        nu_ref: target speed ν_ref of the edge-length controller.
+            Allowed: in [0, 1).
+        nu_ref: target speed ν_ref of the edge-length controller. Allowed: >= 0.
         gain: controller gain of ref_len ← ref_len·(1 + gain·(ν − ν_ref)); 0 holds the
             reference edge length at its initial value (the default: with the smoothed
-            step the speed ν no longer measures convergence; Palfinger uses 0.2).
+            step the speed ν no longer measures convergence; Palfinger uses 0.2). Allowed: >= 0.
         w_lap: weight of Palfinger's ν-scaled Laplacian smoothing term added to the
             gradient, in a scene scaled to a unit bounding-box diagonal (so it holds for
             any units; 0.17 equals the reference's 0.02 on our ~2.9-diagonal generated
@@ -292,13 +380,14 @@ class OptimConfig:
             photos constrain little, which shrinks curved, weakly textured surfaces (the
             cup's inner wall moved 0.005-0.01 inward on a good initial mesh); the
             Laplacian and normal-consistency losses (``loss.w_reg``) still smooth.
+            Allowed: >= 0.
         smooth_lambda: λ of the (I + λL)⁻¹ smoothing (L the combinatorial Laplacian) of
             the normalized position step, as in LargeSteps (Nicolet et al. 2021); unitless,
             0 = off. With ``gain`` 0 (the edge length held at its initial value) λ = 10
             measured on the generated scenes (24 views 128², 300 steps): coarse start band
             Chamfer 0.0080 -> 0.0069, bumpy 0.0057 -> 0.0054, cup 0.0137 -> 0.0143-0.0152;
             good start band -16.2 -> -17.0 %, bumpy -11.5 -> -12.3 %, cup -0.7 -> -3.4 %;
-            masked PSNR higher on five of the six.
+            masked PSNR higher on five of the six. Allowed: >= 0.
         smooth_coarse_power: in the coarse phase (``coarse_until``) λ is ``smooth_lambda``
             times ``coarse_downscale`` to this power. 2 keeps the smoothing radius the same
             in pixels of each level (a coarse pixel spans ``coarse_downscale`` fine ones and
@@ -310,7 +399,7 @@ class OptimConfig:
             0 -> 2: cup Chamfer 0.00857 -> 0.00765 (its inner wall 0.0180 -> 0.0149 mean
             distance), band 0.00066 -> 0.00067, bumpy 0.00050 -> 0.00051; masked PSNR
             28.83 -> 28.41, 34.60 -> 34.57, 36.65 -> 36.66. A good start skips the coarse
-            phase, so this applies to coarse starts only.
+            phase, so this applies to coarse starts only. Allowed: >= 0.
         smooth_gradient: also smooth the gradient with the same (I + λL)⁻¹ before the
             moments (LargeSteps' gradient in u = (I + λL)x). Measured with ``step_floor``
             0.05 (24 views 128², 150 steps, coarse start): band Chamfer 0.00743 -> 0.00540,
@@ -319,7 +408,7 @@ class OptimConfig:
         step_floor: floor of the per-vertex step normalization, as a fraction of the
             median RMS gradient over the vertices: a vertex whose gradient is far below
             the typical one (what smoothing leaks to surface no view sees) takes a step
-            that small instead of a full-size one. 0 = the plain normalization.
+            that small instead of a full-size one. 0 = the plain normalization. Allowed: >= 0.
         extend_unseen: the vertices no training view sees (visibility redone at each
             remesh) move with the seen surface around them: their step is the harmonic
             extension of their seen neighbours' steps
@@ -337,25 +426,25 @@ class OptimConfig:
         unseen_own: that fraction, >= 0. 0 (pure extension: the unseen part keeps its
             shape) measured cup coarse 0.00730 but good start -2.9 %, as TSDF bowls
             closing unseen cavities are no longer smoothed; 0.03: 0.00791 / -4.7 %;
-            0.3: 0.00859 / -5.2 %.
-        clip: component-wise gradient clip at clip·|m1| (after the first step).
+            0.3: 0.00859 / -5.2 %. Allowed: >= 0.
+        clip: component-wise gradient clip at clip·|m1| (after the first step). Allowed: > 0.
         position_ema: factor β of the exponential moving average of the positions over
             the final learning-rate decay; the run returns that average (0 = the last
             iterate). It averages out the step noise that remains at the end: 24 views
             128², 150 steps, coarse start, band Chamfer 0.00195 -> 0.00182, bumpy 0.00137
             -> 0.00132, cup 0.00821 -> 0.00814, masked PSNR within 0.1 dB; good start cup
-            -6.9 % -> -6.5 %. 0.97 gave band 0.00183.
+            -6.9 % -> -6.5 %. 0.97 gave band 0.00183. Allowed: in [0, 1).
         color_lr: Adam learning rate of the vertex colours. Slow enough that a misplaced
             colour edge is fixed by moving the surface, not by repainting it: 0.02 -> 0.005
             (24 views 128², 150 steps, coarse start, exact-distance Chamfer) cup 0.01155 ->
             0.01012 (its grazing-seen bottom 0.0200 -> 0.0133 mean distance; 0.0025: bottom
             0.0103 but PSNR -1.0 dB), band 0.00192 and bumpy 0.00137 unchanged, masked PSNR
             -0.1 / +0.2 / -0.0 dB; good start cup (300 steps) -3.7 % -> -6.2 %.
-            Mitsuba's recipe uses the same 0.005.
-        color_betas: Adam betas of the colours.
+            Mitsuba's recipe uses the same 0.005. Allowed: >= 0.
+        color_betas: Adam betas of the colours. Allowed: in [0, 1).
         decay_start: fraction of the iterations after which both learning rates decay
-            linearly (1 = no decay); a quiet final phase removes step noise.
-        decay_final: learning-rate factor reached at the last iteration.
+            linearly (1 = no decay); a quiet final phase removes step noise. Allowed: in [0, 1].
+        decay_final: learning-rate factor reached at the last iteration. Allowed: in [0, 1].
     """
 
     lr: float = 0.3
@@ -377,13 +466,27 @@ class OptimConfig:
     decay_start: float = 0.7
     decay_final: float = 0.1
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "lr": "> 0",
+        "lr_ramp": ">= 0",
+        "betas": "in [0, 1)",
+        "nu_ref": ">= 0",
+        "gain": ">= 0",
+        "w_lap": ">= 0",
+        "smooth_lambda": ">= 0",
+        "smooth_coarse_power": ">= 0",
+        "step_floor": ">= 0",
+        "unseen_own": ">= 0",
+        "position_ema": "in [0, 1)",
+        "clip": "> 0",
+        "color_lr": ">= 0",
+        "color_betas": "in [0, 1)",
+        "decay_start": "in [0, 1]",
+        "decay_final": "in [0, 1]",
+    }
+
     def __post_init__(self) -> None:
-        if isinstance(self.smooth_coarse_power, int | float) and self.smooth_coarse_power < 0:
-            raise ConfigError(f"smooth_coarse_power: expected >= 0, got {self.smooth_coarse_power}")
-        if isinstance(self.unseen_own, int | float) and self.unseen_own < 0:
-            raise ConfigError(f"unseen_own: expected >= 0, got {self.unseen_own}")
-        if isinstance(self.position_ema, int | float) and not 0 <= self.position_ema < 1:
-            raise ConfigError(f"position_ema: expected 0 <= value < 1, got {self.position_ema}")
+        check_ranges(self)
 
 
 @dataclasses.dataclass
@@ -391,11 +494,12 @@ class RefineConfig:
     """The whole refinement run (one table per concern in TOML).
 
     Attributes:
-        iterations: optimization steps.
+        iterations: optimization steps. Allowed: >= 1.
         views_per_step: views rendered per step (one BVH update serves them all). On the
             128² band scene (300 steps) 4 views gave Chamfer 0.0089 and held-out PSNR
-            30.5 dB against 0.0137 and 28.6 dB with 1 view, for 1.4x the time.
+            30.5 dB against 0.0137 and 28.6 dB with 1 view, for 1.4x the time. Allowed: >= 1.
         remesh_every: steps between remesh calls (k); 0 disables remeshing.
+            Allowed: >= 0 (0 = off).
         remesh_in_decay: also remesh during the final learning-rate decay
             (``optim.decay_start``). Off, the last phase refines a fixed topology: a vertex
             a late split or collapse puts off the surface has time to return, and the
@@ -404,15 +508,15 @@ class RefineConfig:
             bumpy 0.00132 -> 0.00131, cup 0.00814 -> 0.00804, good start cup -6.5 % ->
             -6.6 %, with 30 % fewer remesh calls.
         edge_limits: (min, max) reference edge length as fractions of the initial mesh's
-            bounding-box diagonal.
+            bounding-box diagonal. Allowed: > 0.
         init_edge: initial reference edge length as a fraction of the diagonal (0 = the
-            initial mesh's mean edge length, clamped to edge_limits).
+            initial mesh's mean edge length, clamped to edge_limits). Allowed: >= 0.
         min_edge_pixels: lower bound of the reference edge length in pixels of the
             training views (the median footprint of a pixel on the mesh); edges much
             smaller than a pixel cannot be constrained by the photos. 0 disables it. It
             may lift the lower edge limit but never the upper one (a floor above
             ``edge_limits[1]`` pins the length there, with a warning); the active bounds
-            are logged and written to stats.json (``edge_limits_active``).
+            are logged and written to stats.json (``edge_limits_active``). Allowed: >= 0.
         telc_min_pixels: texture density (TELC) shortens no edge below this many pixels of
             the training views (the footprint of ``min_edge_pixels``; 0 = only
             ``remesh.density_floor`` bounds it): a vertex colour finer than a pixel has
@@ -423,20 +527,22 @@ class RefineConfig:
             -> 0.00632 (30.6k -> 23.2k), good start band 0.00095 -> 0.00096, cup 0.01850 ->
             0.01852 (33.2k -> 24.5k), PSNR within 0.1 dB; at 256² the reference edge is
             2.6-3.2 px and texture seldom reaches 1 px (bumpy: 40k vertices and 0.00049 in
-            the last round's run, 38.7k and 0.00049 with the bound).
+            the last round's run, 38.7k and 0.00049 with the bound). Allowed: >= 0.
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
+            Allowed: >= 0 (0 = off).
         visibility_every: redo the per-vertex view counts (which vertices no training view
             sees, for ``optim.extend_unseen``) every n remesh calls; in between they are
             carried through the remesher like any column (0 = only carry them). Each
             redo renders every training view; 5 (with density_every's schedule) against 1,
             24 views 256², 300 steps, one run each: band Chamfer 0.00066 -> 0.00068, bumpy
             0.00049 -> 0.00051, cup 0.00880 -> 0.00855, with the visibility share of the
-            run 12 % -> 2 %.
+            run 12 % -> 2 %. Allowed: >= 0 (0 = off).
         checkpoint_every: steps between checkpoints (0 = only at the end / on Ctrl-C).
+            Allowed: >= 0 (0 = off).
         seed: seed of the per-step choice of training views (remeshing draws from
-            ``remesh.seed``; render noise from the step number).
+            ``remesh.seed``; render noise from the step number). Allowed: >= 0.
         background: what the renders are composited onto before they are compared with
             the photos (see :mod:`mitremesh.io.background`): "auto" (detected from the
             photos outside the masks: a constant colour, or "photo" where it is not
@@ -450,8 +556,8 @@ class RefineConfig:
             ``coarse_downscale``. Its loss is smoother (fine texture seen at grazing
             angles aliases less) and its steps cost about a quarter of the pixels; the
             rest of the run is at full size. 0 disables it; it is skipped (logged) when
-            the coarse images would be under 32 px.
-        coarse_downscale: the coarse level's image size divisor (>= 1).
+            the coarse images would be under 32 px. Allowed: in [0, 1].
+        coarse_downscale: the coarse level's image size divisor. Allowed: >= 1.
         coarse_min_error_px: the coarse phase runs only when the initial mesh's silhouette
             error (median over the masked training views, in pixels of the full images;
             ``stats.json["pseudo_gt"]``) is at least this (3 = 1.5 pixels of the default
@@ -459,7 +565,7 @@ class RefineConfig:
             steps, one run each: at 256² (coarse starts, error 3.2-5.1 px) cup 0.0087 ->
             0.0083-0.0087, its grazing-seen bottom 0.021 -> 0.014; forced on at 128² (2.0,
             2.2, 1.2 px) band 0.00132 -> 0.00134, bumpy 0.00097 -> 0.00102, cup 0.00651 ->
-            0.00670, and the good start cup (0.27 px) -7.6 % -> +8.3 %.
+            0.00670, and the good start cup (0.27 px) -7.6 % -> +8.3 %. Allowed: >= 0.
     """
 
     iterations: int = 300
@@ -491,23 +597,25 @@ class RefineConfig:
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "iterations": ">= 1",
+        "views_per_step": ">= 1",
+        "remesh_every": ">= 0 (0 = off)",
+        "edge_limits": "> 0",
+        "init_edge": ">= 0",
+        "min_edge_pixels": ">= 0",
+        "telc_min_pixels": ">= 0",
+        "density_every": ">= 0 (0 = off)",
+        "visibility_every": ">= 0 (0 = off)",
+        "checkpoint_every": ">= 0 (0 = off)",
+        "seed": ">= 0",
+        "coarse_until": "in [0, 1]",
+        "coarse_downscale": ">= 1",
+        "coarse_min_error_px": ">= 0",
+    }
+
     def __post_init__(self) -> None:
-        if isinstance(self.iterations, int) and self.iterations < 1:
-            raise ConfigError(f"iterations: expected >= 1, got {self.iterations}")
-        if isinstance(self.views_per_step, int) and self.views_per_step < 1:
-            raise ConfigError(f"views_per_step: expected >= 1, got {self.views_per_step}")
-        for key in ("remesh_every", "density_every", "visibility_every", "checkpoint_every"):
-            n = getattr(self, key)
-            if isinstance(n, int) and n < 0:
-                raise ConfigError(f"{key}: expected >= 0 (0 = off), got {n}")
-        if isinstance(self.coarse_until, (int, float)) and not 0 <= self.coarse_until <= 1:
-            raise ConfigError(f"coarse_until: expected a share in [0, 1], got {self.coarse_until}")
-        cd = self.coarse_downscale
-        if isinstance(cd, (int, float)) and not (cd >= 1 and math.isfinite(cd)):
-            raise ConfigError(f"coarse_downscale: expected a number >= 1, got {cd}")
-        tp = self.telc_min_pixels
-        if isinstance(tp, (int, float)) and not (tp >= 0 and math.isfinite(tp)):
-            raise ConfigError(f"telc_min_pixels: expected a number >= 0, got {tp}")
+        check_ranges(self)
 
 
 def preset(name: str) -> RefineConfig:
@@ -546,18 +654,22 @@ class LargeStepsConfig:
 
     Attributes:
         iterations: optimization steps (the loop also stops once ``seconds`` is spent).
-        seconds: wall-clock budget including set-up; 0 = no budget.
+            Allowed: >= 1.
+        seconds: wall-clock budget including set-up; 0 = no budget. Allowed: >= 0.
         views_per_step: views rendered per step; their gradients are summed on a detached
-            copy of the positions and pushed through the LargeSteps solve once.
-        lambda_: LargeSteps smoothing weight λ.
+            copy of the positions and pushed through the LargeSteps solve once. Allowed: >= 1.
+        lambda_: LargeSteps smoothing weight λ. Allowed: > 0.
         lr: Adam learning rate of the latent positions, times the bounding-box diagonal.
+            Allowed: > 0.
         color_lr: Adam learning rate of the vertex colours (clamped to [0, 1] after each
             step). On the 48² band scene (32 s, one view per step) 0.001 / 0.002 / 0.005 /
             0.01 / 0.02 gave held-out masked PSNR 25.1 / 25.6 / 26.0 / 24.6 / 23.4 dB.
-        spp: direct_projective's sppc (primal and continuous-derivative samples).
+            Allowed: > 0.
+        spp: direct_projective's sppc (primal and continuous-derivative samples). Allowed: >= 1.
         spp_silhouette: its sppp (primary-visibility silhouette samples per pixel).
+            Allowed: >= 0.
         loss: image loss over all pixels, ``"l1"`` (the tutorial's) or ``"l2"``.
-        seed: seed of view sampling and of the render seeds.
+        seed: seed of view sampling and of the render seeds. Allowed: >= 0.
     """
 
     iterations: int = 300
@@ -571,19 +683,20 @@ class LargeStepsConfig:
     loss: Literal["l1", "l2"] = "l1"
     seed: int = 0
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "iterations": ">= 1",
+        "seconds": ">= 0",
+        "views_per_step": ">= 1",
+        "lambda_": "> 0",
+        "lr": "> 0",
+        "color_lr": "> 0",
+        "spp": ">= 1",
+        "spp_silhouette": ">= 0",
+        "seed": ">= 0",
+    }
+
     def __post_init__(self) -> None:
-        for name in ("iterations", "views_per_step", "spp"):
-            v = getattr(self, name)
-            if isinstance(v, int) and v < 1:
-                raise ConfigError(f"{name}: expected >= 1, got {v}")
-        for name in ("lambda_", "lr", "color_lr"):
-            v = getattr(self, name)
-            if isinstance(v, int | float) and not v > 0:
-                raise ConfigError(f"{name}: expected > 0, got {v}")
-        for name in ("seconds", "spp_silhouette"):
-            v = getattr(self, name)
-            if isinstance(v, int | float) and v < 0:
-                raise ConfigError(f"{name}: expected >= 0, got {v}")
+        check_ranges(self)
 
 
 @dataclasses.dataclass

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import re
+
 import pytest
 
 from mitremesh import config
-from mitremesh.config import ConfigError, EvalConfig, InitConfig, RefineConfig, RelightConfig
+from mitremesh.config import (
+    ConfigError,
+    EvalConfig,
+    InitConfig,
+    LargeStepsConfig,
+    RefineConfig,
+    RelightConfig,
+)
 
 BAD = [
     (RefineConfig, '[render]\nnormal_space = "screen"\n',
@@ -19,6 +29,16 @@ BAD = [
     (RefineConfig, "density_every = -5\n", "density_every: expected >= 0 (0 = off), got -5"),
     (RefineConfig, "remesh_every = -1\n", "remesh_every: expected >= 0 (0 = off), got -1"),
     (RefineConfig, "views_per_step = 0\n", "views_per_step: expected >= 1, got 0"),
+    (RefineConfig, "[optim]\nlr = -0.3\n", "optim.lr: expected > 0, got -0.3"),
+    (RefineConfig, "[optim]\nlr = nan\n", "optim.lr: expected > 0, got nan"),
+    (RefineConfig, "[optim]\nlr = inf\n", "optim.lr: expected > 0, got inf"),
+    (RefineConfig, "[optim]\nbetas = [0.9, 1.0]\n", "optim.betas: expected in [0, 1), got (0.9, 1.0)"),
+    (RefineConfig, "[loss]\nw_rgb = -1\n", "loss.w_rgb: expected >= 0, got -1.0"),
+    (RefineConfig, "[remesh]\nepsilon = 1.5\n", "remesh.epsilon: expected in [0, 1), got 1.5"),
+    (RefineConfig, "[render]\nspp = 0\n", "render.spp: expected >= 1, got 0"),
+    (RefineConfig, "coarse_until = 2\n", "coarse_until: expected in [0, 1], got 2.0"),
+    (RefineConfig, "edge_limits = [0, 0.1]\n", "edge_limits: expected > 0, got (0.0, 0.1)"),
+    (LargeStepsConfig, "lr = nan\n", "lr: expected > 0, got nan"),
     (RelightConfig, 'loss = "l3"\n', "loss: expected one of 'l2', 'l1', got 'l3'"),
     (RelightConfig, 'albedo_solver = "lbfgs"\n', "expected one of 'jacobi', 'adam'"),
     (RelightConfig, 'envmap_convention = "blender"\n', "expected one of 'r3dg', 'mitsuba'"),
@@ -55,3 +75,28 @@ def test_good_values_load_with_their_types(tmp_path):
     for name in config.PRESETS:  # every preset survives a save/load round trip
         config.save(config.preset(name), tmp_path / f"{name}.toml")
         assert config.load(RefineConfig, tmp_path / f"{name}.toml") == config.preset(name)
+
+
+RANGED = [config.RenderConfig, config.RemeshConfig, config.LossConfig, config.OptimConfig,
+          RefineConfig, LargeStepsConfig]  # fmt: skip
+
+
+@pytest.mark.parametrize("cls", RANGED, ids=lambda c: c.__name__)
+def test_each_range_rule_is_stated_in_its_docstring(cls):
+    """One rule per field (``RANGES``), stated as "Allowed: <rule>." in the field's entry."""
+    doc = cls.__doc__
+    for name, rule in cls.RANGES.items():
+        assert name in {f.name for f in dataclasses.fields(cls)}, name
+        entry = re.split(r"\n {8}\S", doc.split(f"\n        {name}: ", 1)[1])[0]
+        entry = " ".join(entry.split())  # the paragraph up to the next field's line
+        assert f"Allowed: {rule}." in entry, f"{cls.__name__}.{name}: {entry[-80:]}"
+        assert config.in_range(getattr(cls(), name)[0] if isinstance(getattr(cls(), name), tuple)
+                               else getattr(cls(), name), rule)  # fmt: skip
+
+
+def test_range_rules():
+    assert config.in_range(0.5, "in [0, 1)") and not config.in_range(1.0, "in [0, 1)")
+    assert config.in_range(0.0, ">= 0 (0 = off)") and not config.in_range(0.0, "> 0")
+    assert not config.in_range(float("nan"), ">= 0") and not config.in_range(float("inf"), "> 0")
+    with pytest.raises(ValueError, match="bad range rule"):
+        config.in_range(1.0, "positive")
