@@ -15,6 +15,7 @@ PKG = Path(__file__).resolve().parents[1] / "mitremesh"
 # modules inside one layer so that same-layer imports stay acyclic)
 LAYERS = {
     "errors": 0,
+    "extras": 0.05,
     "atomic": 0.1,
     "config": 0.2,
     "mesh": 1,

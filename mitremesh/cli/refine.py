@@ -122,6 +122,10 @@ def run(args) -> int:
     if (args.capture is None) == (args.scene is None):
         raise InputError("give exactly one of --capture DIR or --scene scene.xml")
     cfg = build_config(args)
+    if args.method == "largesteps":
+        from ..extras import require_extra
+
+        require_extra("cholespy", "--method largesteps")
     inputs = [args.capture, args.scene, args.mesh, args.gt, args.gaussians, args.depth]
     source = args.capture if args.capture is not None else args.scene
     if source.is_file():  # a transforms.json / cameras.npz / scene.xml: its folder holds inputs

@@ -45,6 +45,7 @@ from pathlib import Path
 from .. import config as config_mod
 from ..atomic import write_text_atomic
 from ..config import ConfigError, RefineConfig
+from ..extras import require_extra
 
 log = logging.getLogger(__name__)
 
@@ -344,6 +345,8 @@ def run_batch(
 
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if ray_address is not None:
+        require_extra("ray", "--ray")
     results: dict[int, dict] = {}
     bar = tqdm(total=len(jobs), disable=not progress, desc="batch", unit="job")
 
@@ -371,12 +374,8 @@ def run_batch(
 
 
 def _run_ray(jobs: list[Job], address: str, cpus_per_job: float, record) -> None:
-    try:
-        import ray
-    except ImportError as e:
-        from ..errors import InputError
+    import ray
 
-        raise InputError("--ray needs the 'ray' package: pip install 'mitremesh[ray]'") from e
     started = False
     if not ray.is_initialized():
         ray.init(address=None if address == "local" else address, log_to_driver=False)

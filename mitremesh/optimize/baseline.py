@@ -26,6 +26,7 @@ from tqdm import tqdm
 from .. import backend
 from ..backend import keys
 from ..config import LargeStepsConfig
+from ..extras import require_extra
 from ..geometry import bbox_diagonal
 from ..io.background import Background
 from ..mesh import Mesh
@@ -96,6 +97,7 @@ def refine_largesteps(
         ``render_spp``.
     """
     cfg = cfg or LargeStepsConfig()
+    require_extra("cholespy", "--method largesteps (mi.ad.LargeSteps)")
     t0 = time.perf_counter()
     train = [int(i) for i in capture.train_ids]
     if not train:
