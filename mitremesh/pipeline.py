@@ -7,7 +7,8 @@
 
 Outputs of :func:`refine_to_folder` (all written atomically, inputs never touched):
 ``refined.ply`` (uchar colours), ``config.toml``, ``stats.json`` (per-step losses, vertex
-counts, time split, metrics), ``before_after.png``, ``loss.png``, ``checkpoint.npz``.
+counts, time split, metrics; written last: the marker of a finished run), ``before_after.png``,
+``loss.png``, ``checkpoint.npz``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from .config import LargeStepsConfig, RefineConfig
 from .errors import InputError
 from .io.capture import Capture, check_downscale, detect_format, index_capture, read_capture
 from .io.meshes import save_mesh
+from .lock import folder_lock
 from .mesh import Mesh
 from .metrics import chamfer
 from .optimize.baseline import refine_largesteps
@@ -100,6 +102,11 @@ def load_inputs(
 
 #: The result files of :func:`refine_to_folder` that must not overwrite an input.
 RESULT_FILES = ("refined.ply", "stats.json", "config.toml", "checkpoint.npz")
+#: Written last, when every other result file is in place: a folder holds a finished run
+#: exactly when it holds this file.
+MARKER = "stats.json"
+#: The result files besides the marker (``refined.<format>`` files come with them).
+RESULT_IMAGES = ("before_after.png", "loss.png")
 
 
 def refine_to_folder(
@@ -111,6 +118,7 @@ def refine_to_folder(
     resume: bool = False,
     progress: bool = True,
     inputs: list[Path] | None = None,
+    formats: tuple[str, ...] = (),
 ) -> dict:
     """Refine ``mesh`` against ``capture`` and write the results into ``out_dir``.
 
@@ -118,6 +126,14 @@ def refine_to_folder(
     :class:`LargeStepsConfig` Mitsuba's fixed-topology recipe
     (:func:`~mitremesh.optimize.baseline.refine_largesteps`; no checkpoints, no resume).
     Both write the same result files.
+
+    The folder is locked for the run (:func:`mitremesh.lock.folder_lock`: a second run into
+    it is refused). A run first removes the result files of an earlier run there (the
+    checkpoint stays for ``resume``), writes ``config.toml`` and checkpoints while it runs,
+    and at the end ``refined.ply`` (and ``refined.<f>`` for each of ``formats``, "obj" or
+    "glb"), the report images and, last, :data:`MARKER` (``stats.json``). A failure while
+    writing them removes those written so far: either the whole result set is there or
+    no ``stats.json`` says the run finished.
 
     Returns:
         The summary dict also stored under ``"summary"`` in ``stats.json``.
@@ -127,18 +143,40 @@ def refine_to_folder(
         raise InputError("--resume: the largesteps method writes no checkpoints")
     out = Path(out_dir)
     check_output_path(out, list(inputs or []), files=RESULT_FILES)
-    out.mkdir(parents=True, exist_ok=True)
-    config_mod.save(cfg, out / "config.toml")
-    if isinstance(cfg, LargeStepsConfig):
-        renderer = MeshRenderer([v.camera for v in capture.views])
-        result = refine_largesteps(capture, mesh, cfg, renderer=renderer, progress=progress)
-    else:
-        renderer = MeshRenderer([v.camera for v in capture.views], cfg.render)
-        result = refine(
-            capture, mesh, cfg, out_dir=out, resume=resume, progress=progress, renderer=renderer
-        )
-    refined = result.mesh.with_attrs(["color"])
+    with folder_lock(out):
+        _remove_results(out, formats)
+        config_mod.save(cfg, out / "config.toml")
+        if isinstance(cfg, LargeStepsConfig):
+            renderer = MeshRenderer([v.camera for v in capture.views])
+            result = refine_largesteps(capture, mesh, cfg, renderer=renderer, progress=progress)
+        else:
+            renderer = MeshRenderer([v.camera for v in capture.views], cfg.render)
+            result = refine(
+                capture, mesh, cfg, out_dir=out, resume=resume, progress=progress,
+                renderer=renderer,
+            )  # fmt: skip
+        refined = result.mesh.with_attrs(["color"])
+        summary, images = _summarize(capture, renderer, result, refined, gt)
+        stats = dict(result.stats)
+        stats["summary"] = summary
+        _write_results(out, refined, stats, images, formats)
+    return summary
 
+
+def _result_paths(out: Path, formats: tuple[str, ...]) -> list[Path]:
+    """The result files of a run, the marker last."""
+    meshes = ["refined.ply", *(f"refined.{f}" for f in formats if f != "ply")]
+    return [out / n for n in (*meshes, *RESULT_IMAGES, MARKER)]
+
+
+def _remove_results(out: Path, formats: tuple[str, ...]) -> None:
+    """Remove an earlier run's result files from ``out``, the marker first."""
+    for p in reversed(_result_paths(out, formats)):
+        p.unlink(missing_ok=True)
+
+
+def _summarize(capture, renderer, result, refined: Mesh, gt: Mesh | None) -> tuple[dict, dict]:
+    """The run's summary (metrics of the initial and refined mesh) and the report images."""
     test_ids = list(capture.test_ids) or list(capture.train_ids)[:3]
     bg = result.background
     m_init, r_init = render_metrics(renderer, capture, result.initial, test_ids, background=bg)
@@ -170,20 +208,30 @@ def refine_to_folder(
         summary.update(
             cd_init=c0["mean"], cd_refined=c1["mean"], chamfer_init=c0, chamfer_refined=c1
         )
-    stats = dict(result.stats)
-    stats["summary"] = summary
-    # every metric is computed before the first result file: a failure leaves none
-    save_mesh(out / "refined.ply", refined)
-    write_json_atomic(out / "stats.json", stats)
     show = test_ids[:3]
-    before_after_png(
-        out / "before_after.png",
-        [bg.photo(capture.views[i]) for i in show],
-        [r_init[i] for i in show],
-        [r_ref[i] for i in show],
-    )
-    loss_plot_png(out / "loss.png", result.stats)
-    return summary
+    images = {
+        "photos": [bg.photo(capture.views[i]) for i in show],
+        "initial": [r_init[i] for i in show],
+        "refined": [r_ref[i] for i in show],
+    }
+    return summary, images
+
+
+def _write_results(out: Path, refined: Mesh, stats: dict, images: dict, formats) -> None:
+    """Write the result set, :data:`MARKER` last; on any failure remove what was written."""
+    try:
+        save_mesh(out / "refined.ply", refined)
+        for f in formats:
+            if f != "ply":
+                save_mesh(out / f"refined.{f}", refined)
+        before_after_png(
+            out / "before_after.png", images["photos"], images["initial"], images["refined"]
+        )
+        loss_plot_png(out / "loss.png", stats)
+        write_json_atomic(out / MARKER, stats)
+    except BaseException:
+        _remove_results(out, formats)
+        raise
 
 
 def demo_config(iterations: int | None = None) -> RefineConfig:

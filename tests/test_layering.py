@@ -17,6 +17,7 @@ LAYERS = {
     "errors": 0,
     "extras": 0.05,
     "atomic": 0.1,
+    "lock": 0.15,
     "config": 0.2,
     "mesh": 1,
     "geometry": 2,

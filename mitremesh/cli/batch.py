@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 
 NAME = "batch"
@@ -62,6 +63,11 @@ def run(args) -> int:
     for r in results:
         line = {k: r[k] for k in ("cd_init", "cd_refined", "psnr_refined") if k in r}
         print(f"{r['name']:24s} {r['status']:8s} {json.dumps(line)}")
-    failed = [r["name"] for r in results if r["status"] == "failed"]
+    failed = [r for r in results if r["status"] == "failed"]
     print(f"wrote {summary}; {len(results) - len(failed)} of {len(results)} jobs ok")
+    for r in failed:
+        if r.get("stage") == "lock":  # another process runs this job: bad input, not a bug
+            print(f"mitremesh batch: error: {r['error']}", file=sys.stderr)
+    if failed and all(r.get("stage") == "lock" for r in failed):
+        return 2
     return 1 if failed else 0

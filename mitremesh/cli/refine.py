@@ -116,8 +116,8 @@ def build_config(args):
 def run(args) -> int:
     from ..atomic import check_output_path
     from ..errors import InputError
-    from ..io.meshes import load_mesh
-    from ..pipeline import RESULT_FILES, load_inputs, refine_to_folder
+    from ..lock import folder_lock
+    from ..pipeline import RESULT_FILES
 
     if (args.capture is None) == (args.scene is None):
         raise InputError("give exactly one of --capture DIR or --scene scene.xml")
@@ -132,26 +132,8 @@ def run(args) -> int:
         inputs.append(source.parent)
     extra = (f"refined.{args.format}",) if args.format != "ply" else ()
     check_output_path(args.out, inputs, files=(*RESULT_FILES, *extra))
-    capture, mesh = load_inputs(
-        capture=args.capture,
-        scene=args.scene,
-        mesh=args.mesh,
-        init=args.init,
-        gaussians=args.gaussians,
-        depth=args.depth,
-        downscale=args.downscale,
-    )
-    gt = load_mesh(args.gt) if args.gt else None
-    summary = refine_to_folder(
-        capture,
-        mesh,
-        args.out,
-        cfg,
-        gt=gt,
-        resume=args.resume,
-        progress=not args.quiet,
-        inputs=[p for p in inputs if p is not None],
-    )
+    with folder_lock(args.out):  # before loading: a second run is refused at once
+        summary = _refine(args, cfg, [p for p in inputs if p is not None])
     keys = [
         "vertices_init",
         "vertices",
@@ -163,9 +145,34 @@ def run(args) -> int:
     ]
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
     if args.format != "ply":
-        from ..io.meshes import save_mesh
-
-        save_mesh(args.out / f"refined.{args.format}", load_mesh(args.out / "refined.ply"))
         print(f"wrote {args.out}/refined.{args.format}")
     print(f"wrote {args.out}/refined.ply, stats.json, before_after.png, loss.png")
     return 0
+
+
+def _refine(args, cfg, inputs: list[Path]) -> dict:
+    """Load the inputs and refine them into ``args.out``; the summary."""
+    from ..io.meshes import load_mesh
+    from ..pipeline import load_inputs, refine_to_folder
+
+    capture, mesh = load_inputs(
+        capture=args.capture,
+        scene=args.scene,
+        mesh=args.mesh,
+        init=args.init,
+        gaussians=args.gaussians,
+        depth=args.depth,
+        downscale=args.downscale,
+    )
+    gt = load_mesh(args.gt) if args.gt else None
+    return refine_to_folder(
+        capture,
+        mesh,
+        args.out,
+        cfg,
+        gt=gt,
+        resume=args.resume,
+        progress=not args.quiet,
+        inputs=inputs,
+        formats=(args.format,),
+    )

@@ -46,6 +46,7 @@ from .. import config as config_mod
 from ..atomic import write_text_atomic
 from ..config import ConfigError, RefineConfig
 from ..extras import require_extra
+from ..lock import FolderLocked, folder_lock
 
 log = logging.getLogger(__name__)
 
@@ -233,8 +234,8 @@ def eval_command(job: Job) -> list[str]:
     return cmd + list(job.eval_args)
 
 
-def _run(cmd: list[str], log_path: Path) -> int:
-    env = dict(os.environ)
+def _run(cmd: list[str], log_path: Path, env: dict) -> int:
+    env = dict(env)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (_PKG_ROOT, env.get("PYTHONPATH")) if p)
     with open(log_path, "a") as fh:
         fh.write(f"$ {' '.join(cmd)}\n")
@@ -278,17 +279,27 @@ def run_job(job: Job | dict) -> dict:
     """Run one job (skipping it when finished); returns a JSON-ready status dict.
 
     Status ``skipped`` (already finished), ``done`` or ``failed`` (with ``error``, the
-    tail of ``job.log``). This is also the function Ray workers execute.
+    tail of ``job.log``; stage ``lock`` when another process is running the job: its
+    folder is locked for the job, :func:`mitremesh.lock.folder_lock`, and the job's
+    ``refine`` inherits the lock). This is also the function Ray workers execute.
     """
     job = Job(**job) if isinstance(job, dict) else job
-    t0 = time.perf_counter()
-    out = Path(job.out)
     status = {"name": job.name, "out": job.out, "pid": os.getpid()}
     cfg = job_config(job)
+    try:
+        with folder_lock(job.out, flag=f"job {job.name!r}: out") as lock:
+            return _run_locked(job, cfg, status, lock.env)
+    except FolderLocked as e:
+        return {**status, "status": "failed", "stage": "lock", "rc": 2, "error": str(e)}
+
+
+def _run_locked(job: Job, cfg: RefineConfig, status: dict, env: dict) -> dict:
+    """:func:`run_job` while it holds the job folder's lock (``env`` passes it on)."""
+    t0 = time.perf_counter()
+    out = Path(job.out)
     state = job_state(job, cfg)
     if state == "finished":
         return {**status, "status": "skipped", **_summary(job)}
-    out.mkdir(parents=True, exist_ok=True)
     log_path = out / "job.log"
     if state == "restart":
         log.info("job %s: settings changed since the last run; starting over", job.name)
@@ -297,11 +308,11 @@ def run_job(job: Job | dict) -> dict:
         write_text_atomic(out / JOB_SPEC, json.dumps(_spec(job, cfg), indent=1))
         resume = state == "resume"
         status["resumed"] = resume
-        rc = _run(refine_command(job, resume), log_path)
+        rc = _run(refine_command(job, resume), log_path, env)
         if rc != 0:
             return _failed(status, "refine", rc, log_path)
     if job.eval:
-        rc = _run(eval_command(job), log_path)
+        rc = _run(eval_command(job), log_path, env)
         if rc != 0:
             return _failed(status, "eval", rc, log_path)
     return {**status, "status": "done", "seconds": time.perf_counter() - t0, **_summary(job)}
