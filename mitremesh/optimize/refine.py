@@ -24,7 +24,7 @@ from ..io.images import resize_image
 from ..mesh import Mesh
 from ..remesh import remesh
 from ..render.renderer import MeshRenderer
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import check_resume, load_checkpoint, run_identity, save_checkpoint
 from .interrupt import DeferInterrupt
 from .losses import masked_l1, rgb_loss
 from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state
@@ -191,6 +191,7 @@ class _Run:
     seen: np.ndarray | None = None  # (V,) training views that see each initial vertex
     coverage: dict = field(default_factory=dict)  # photo_colors.coverage of ``seen``
     edge_limits: dict = field(default_factory=dict)  # active_edge_limits(), for stats.json
+    identity: dict = field(default_factory=dict)  # checkpoint.run_identity of the inputs
 
     @property
     def use_density(self) -> bool:
@@ -210,7 +211,11 @@ def _refine(
     progress: bool = True,
     renderer: MeshRenderer | None = None,
 ) -> RefineResult:
+    identity = run_identity(capture, mesh, cfg)
+    if resume and out_dir is not None:  # other inputs are refused before the set-up's work
+        check_resume(Path(out_dir) / CHECKPOINT, identity)
     run = _setup(capture, mesh, cfg, out_dir, renderer)
+    run.identity = identity
     _start(run, resume)
     _loop(run, progress)
     return _finish(run)
@@ -559,6 +564,7 @@ def _checkpoint(run: _Run) -> None:
             "stats": run.stats,
             "call_index": run.call_index,
             "seconds": {**run.timer.seconds, "elapsed": run.timer.total()},
+            "identity": run.identity,
         }
         save_checkpoint(run.ckpt_path, run.state, run.done, extra)
 
