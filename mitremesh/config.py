@@ -721,6 +721,9 @@ class InitConfig:
             them as unknown (sensor holes).
         depth_is_ray_distance: depth maps hold distance along the pixel ray instead of
             camera-space z; they are converted before fusion.
+        depth_scale: scene units per stored depth value, > 0 (``--depth-scale``; 0.001 reads
+            16-bit millimetres into a scene in metres). None: depth files hold scene
+            units, and integer files are refused (their unit is not guessed).
         hull_min_views: fraction of the views in whose image a voxel must lie to count as
             inside the visual hull (stops stray regions seen by only a few cameras).
         color: per-vertex colours: "photos" (projected into the photos with visibility),
@@ -741,6 +744,7 @@ class InitConfig:
     keep_largest: bool = False
     carve_missing_depth: bool = True
     depth_is_ray_distance: bool = False
+    depth_scale: float | None = None
     hull_min_views: float = 0.5
     color: Literal["photos", "volume", "none"] = "photos"
     gaussian_spp: int = 4

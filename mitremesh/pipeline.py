@@ -71,11 +71,13 @@ def load_inputs(
     gaussians: Path | None = None,
     depth: Path | None = None,
     downscale: float = 1.0,
+    depth_scale: float | None = None,
 ):
     """Load (capture, initial mesh) from a capture folder or a Mitsuba scene XML.
 
     The mesh comes from ``mesh``, else from the scene XML, else from the initial-mesh step
-    ``init`` (visual hull from masks, TSDF of depth maps or of a 3DGS PLY).
+    ``init`` (visual hull from masks, TSDF of depth maps or of a 3DGS PLY; ``depth_scale``
+    is :attr:`~mitremesh.config.InitConfig.depth_scale`).
 
     Raises:
         InputError: no mesh source, or the mesh lies outside every camera's view.
@@ -94,7 +96,13 @@ def load_inputs(
     else:
         from .init import initial_mesh
 
-        loaded = initial_mesh(capture, method=init, gaussians_path=gaussians, depth_dir=depth)
+        loaded = initial_mesh(
+            capture,
+            method=init,
+            gaussians_path=gaussians,
+            depth_dir=depth,
+            cfg=config_mod.InitConfig(depth_scale=depth_scale),
+        )
         source = f"--init {init}: the initial mesh"
     require_in_view(loaded.positions, capture.cameras, source)
     return capture, loaded

@@ -6,7 +6,8 @@ Examples::
     mitremesh init --capture scene/ --gaussians point_cloud.ply --out init.ply
     mitremesh init --capture scene/ --depth depth/ --resolution 256 --out init.ply
 
-Depth folder: one file per view, camera-space z in scene units (0 = none), named after the
+Depth folder: one file per view, camera-space z in scene units (0 = none; integer maps,
+e.g. 16-bit millimetres, need ``--depth-scale``, the scene units per stored value), named after the
 view (``view_003.npy``, ``depth_view_003.exr``, ...) or by index (``depth_003.npy``); see
 :mod:`mitremesh.init.from_depth`.
 """
@@ -41,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-component", type=float, help="drop pieces below this face fraction")
     p.add_argument("--ray-distance", action="store_true",
                    help="depth maps hold distance along the ray, not camera-space z")  # fmt: skip
+    p.add_argument("--depth-scale", type=float, metavar="S",
+                   help="scene units per stored depth value (integer maps need it; 0.001 "
+                   "reads millimetres into metres)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -62,7 +66,10 @@ def build_config(args):
         ("keep_largest", "keep_largest"),
         ("min_component", "min_component_fraction"),
         ("ray_distance", "depth_is_ray_distance"),
+        ("depth_scale", "depth_scale"),
     ])  # fmt: skip
+    if cfg.depth_scale is not None and args.depth is None:
+        raise ConfigError("--depth-scale applies to --depth maps only")
     return dataclasses.replace(cfg)
 
 

@@ -23,6 +23,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     src.add_argument("--gaussians", type=Path, help="3DGS PLY for --init gaussians")
     src.add_argument("--depth", type=Path, help="depth-map folder for --init depth")
+    src.add_argument(
+        "--depth-scale",
+        type=float,
+        metavar="S",
+        help="scene units per stored depth value (integer maps need it; 0.001: mm -> m)",
+    )
     src.add_argument("--gt", type=Path, help="ground-truth mesh: report Chamfer distances")
     src.add_argument("--downscale", type=float, default=1.0, help="image downscale on load")
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -163,6 +169,7 @@ def _refine(args, cfg, inputs: list[Path]) -> dict:
         gaussians=args.gaussians,
         depth=args.depth,
         downscale=args.downscale,
+        depth_scale=args.depth_scale,
     )
     gt = load_mesh(args.gt) if args.gt else None
     return refine_to_folder(

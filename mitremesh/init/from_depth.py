@@ -6,10 +6,12 @@ scene units; 0, negative, inf, NaN or values >= 1e9 (DTC writes 1e10 for the bac
 mean "no depth". A view named ``NAME`` (its image file stem, e.g. ``view_003``) is
 matched, in this order, to ``NAME``, ``depth_NAME`` or ``NAME_depth``, then ``depthDIGITS``
 with the trailing digits of ``NAME`` (DTC: ``rgb0000012`` -> ``depth0000012``), and
-otherwise by its position ``i`` in the capture to ``depth_{i:03d}`` or ``{i:03d}``; each with the suffix ``.npy`` (2-D float array, or 3-D with the depth in
-channel 0), or a float ``.exr``/``.tif`` image (channel 0). A map whose size differs from the view's image by a
-common scale factor (e.g. a downscaled capture) is resized with nearest-neighbour
-sampling. Views without a file are skipped.
+otherwise by its position ``i`` in the capture to ``depth_{i:03d}`` or ``{i:03d}``; each
+with the suffix ``.npy`` (2-D float array, or 3-D with the depth in channel 0), or a float
+``.exr``/``.tif`` image (channel 0); integer maps need ``InitConfig.depth_scale``
+(``--depth-scale``). A map whose size differs from the view's image by a common scale
+factor (e.g. a downscaled capture) is resized with nearest-neighbour sampling. Views
+without a file are skipped.
 """
 
 from __future__ import annotations
@@ -49,7 +51,10 @@ def depth_file_for(depth_dir: Path, name: str, index: int) -> Path | None:
 
 
 def load_depth_maps(
-    depth_dir: str | Path, cameras: Sequence[Camera], indices: Sequence[int]
+    depth_dir: str | Path,
+    cameras: Sequence[Camera],
+    indices: Sequence[int],
+    scale: float | None = None,
 ) -> dict[int, np.ndarray]:
     """Read the depth maps of the views ``indices`` from ``depth_dir``.
 
@@ -57,6 +62,7 @@ def load_depth_maps(
         depth_dir: the folder (format in the module doc).
         cameras: cameras of the views to load, in the order of ``indices``.
         indices: the views' positions in the capture (for index-named files).
+        scale: scene units per stored value (:func:`mitremesh.io.depth.read_depth`).
 
     Returns:
         {capture index: (H, W) float32 z-depth}; views without a file are absent.
@@ -73,7 +79,7 @@ def load_depth_maps(
         if p is None:
             log.info("depth: no file for view %s (index %d); skipped", cam.name, i)
             continue
-        out[i] = fit_to_camera(read_depth(p), cam, str(p))
+        out[i] = fit_to_camera(read_depth(p, scale), cam, str(p))
     if not out:
         example = cameras[0].name if cameras else "NAME"
         raise InputError(

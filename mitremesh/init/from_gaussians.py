@@ -19,6 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..config import InitConfig
+from ..errors import InputError
 from ..io.camera import Camera
 from ..io.gaussian_ply import Gaussians, load_gaussians
 from ..mesh import Mesh
@@ -56,6 +57,9 @@ def render_depth_frames(
     cfg = cfg or InitConfig()
     check_config(cfg)
     g = gaussians if isinstance(gaussians, Gaussians) else load_gaussians(gaussians)
+    if len(g.means) == 0:
+        source = gaussians if not isinstance(gaussians, Gaussians) else "the Gaussians"
+        raise InputError(f"{source}: holds 0 Gaussians; expected a 3DGS PLY with splats")
     key = "median_depth" if cfg.gaussian_depth == "median" else "depth"
     masks = [None] * len(cameras) if masks is None else list(masks)
     images = [None] * len(cameras) if images is None else list(images)
@@ -96,6 +100,12 @@ def mesh_from_gaussians(
     cfg = cfg or InitConfig()
     frames = render_depth_frames(gaussians, cameras, cfg, masks, images, progress)
     covered = float(np.mean([(f.depth > 0).mean() for f in frames]))
+    if covered == 0:
+        source = gaussians if not isinstance(gaussians, Gaussians) else "the Gaussians"
+        raise InputError(
+            f"{source}: the Gaussians cover no pixel of any training view (opacity >= "
+            f"gaussian_alpha {cfg.gaussian_alpha}); expected splats in front of the cameras"
+        )
     log.info("Gaussian depth: %d views, %.1f%% of pixels with a surface", len(frames),
              100 * covered)  # fmt: skip
     # rendered depth is camera-space z whatever the depth-folder setting says

@@ -177,6 +177,9 @@ def check_config(cfg: InitConfig) -> None:
         raise ConfigError(f"init.gaussian_alpha must lie in [0, 1), got {cfg.gaussian_alpha}")
     if cfg.gaussian_spp < 1:
         raise ConfigError(f"init.gaussian_spp must be >= 1, got {cfg.gaussian_spp}")
+    ds = cfg.depth_scale
+    if ds is not None and not (ds > 0 and np.isfinite(ds)):
+        raise ConfigError(f"init.depth_scale (--depth-scale) must be a number > 0, got {ds}")
     if cfg.bounds is not None:
         b = np.asarray(cfg.bounds, dtype=np.float64)
         if b.shape != (6,) or not np.isfinite(b).all() or not (b[3:] > b[:3]).all():

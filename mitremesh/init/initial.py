@@ -107,7 +107,7 @@ def initial_mesh(
             gaussians_path, cams, cfg, masks, images, progress=progress
         )
     elif method == "depth":
-        depths = load_depth_maps(depth_dir, cams, [i for i, _ in views])
+        depths = load_depth_maps(depth_dir, cams, [i for i, _ in views], cfg.depth_scale)
         frames = [DepthFrame(v.camera, depths[i], v.mask, v.image) for i, v in views if i in depths]
         mesh, volume = mesh_from_depth(frames, cfg, progress=progress)
     else:

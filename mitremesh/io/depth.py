@@ -3,8 +3,9 @@
 A depth map is an (H, W) array of **camera-space z** in scene units; 0, negative, inf, NaN
 or values >= :data:`BACKGROUND_DEPTH` (DTC writes 1e10 for the background) mean "no depth".
 Files: ``.npy`` (2-D, or 3-D with the depth in channel 0) or a float ``.exr``/``.tif``
-image (channel 0). How a folder's files are matched to views is described in
-:mod:`mitremesh.init.from_depth`.
+image (channel 0). Integer maps (16-bit millimetres) are read only with an explicit scale
+(``--depth-scale``, scene units per stored value): a unit is not guessed. How a folder's
+files are matched to views is described in :mod:`mitremesh.init.from_depth`.
 """
 
 from __future__ import annotations
@@ -22,29 +23,43 @@ DEPTH_SUFFIXES = (".npy", ".exr", ".tif", ".tiff")
 BACKGROUND_DEPTH = 1e9
 
 
-def read_depth(path: str | Path) -> np.ndarray:
-    """(H, W) float32 depth map from a .npy or .exr file (channel 0 of multi-channel maps)."""
+def read_depth(path: str | Path, scale: float | None = None) -> np.ndarray:
+    """(H, W) float32 depth map from a .npy, .exr or .tif file (channel 0 of multi-channel maps).
+
+    Args:
+        path: the file.
+        scale: scene units per stored value (``--depth-scale``; 0.001 reads millimetres
+            into a scene in metres). None: the values are scene units, which integer maps
+            (16-bit millimetres of depth sensors) cannot be, so they are refused.
+
+    Raises:
+        FormatError: unreadable, not (H, W), or integer values without ``scale``.
+    """
     path = Path(path)
     if path.suffix == ".npy":
         try:
             d = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as e:
+        except (ValueError, OSError, EOFError) as e:
             raise FormatError(f"{path}: not a readable .npy array ({e})") from None
     elif path.suffix in (".exr", ".tif", ".tiff"):
         from .images import read_raw  # imports cv2: only when such a file is read
 
         d = read_raw(path)
-        if not np.issubdtype(d.dtype, np.floating):
-            raise FormatError(f"{path}: depth images must hold float values, got {d.dtype}")
     else:
         raise FormatError(f"{path}: unsupported depth file type; expected {DEPTH_SUFFIXES}")
     if d.ndim == 3:
         d = d[..., 0]
     if d.ndim != 2 or not np.issubdtype(d.dtype, np.number):
         raise FormatError(f"{path}: depth must be an (H, W) numeric array, got {d.shape} {d.dtype}")
+    if np.issubdtype(d.dtype, np.integer) and scale is None:
+        raise FormatError(
+            f"{path}: integer depth ({d.dtype}) has no unit; expected float camera-space z in "
+            "scene units, or give --depth-scale S, the scene units per stored value (e.g. "
+            "0.001 for millimetres in a scene in metres)"
+        )
     d = d.astype(np.float32)
     d[d >= BACKGROUND_DEPTH] = 0.0  # background marker -> no depth
-    return d
+    return d if scale is None else d * np.float32(scale)
 
 
 def fit_to_camera(depth: np.ndarray, cam: Camera, source: str) -> np.ndarray:

@@ -122,7 +122,7 @@ def read_raw(path: str | os.PathLike) -> np.ndarray:
         raise FormatError(f"{path}: truncated or damaged image ({cut}); expected a complete file")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise FormatError(f"{path}: not a readable image (damaged, truncated or unsupported format)")
+        raise FormatError(f"{path}: not a readable image (damaged, truncated or unsupported)")
     if img.ndim == 3:
         code = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}.get(img.shape[2])
         img = cv2.cvtColor(img, code) if code is not None else img
