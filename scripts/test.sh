@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Set up (libllvm19, .venv, mitremesh[dev,largesteps,ray], chromium) and run the whole test suite on the CPU
-# (Mitsuba variant llvm_ad_rgb), slow tests included, after ruff lint and format checks.
-# Extra arguments go to pytest, e.g. scripts/test.sh -m "not slow" -x
+# Set up (libllvm19, .venv, mitremesh[dev,largesteps,ray,docs], chromium) and run the whole test
+# suite on the CPU (Mitsuba variant llvm_ad_rgb), slow tests included (the strict docs build and
+# the wheel/sdist install among them), after ruff lint and format checks.
+# Extra arguments go to pytest: scripts/test.sh -m "not slow" is the quick run for the
+# edit-test loop (under 3 min on 2 cores), scripts/test.sh tests/test_docs.py -x one file.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-source "$ROOT/scripts/setup.sh" dev,largesteps,ray
+source "$ROOT/scripts/setup.sh" dev,largesteps,ray,docs
 cd "$ROOT"
 # Headless Chromium for the HTML-report screenshot test (skipped with a message without it).
 if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then

@@ -52,7 +52,7 @@ def test_the_wheel_and_sdist_install_and_run_the_demo(tmp_path):
     so only the installed wheel can provide ``mitremesh``.
     """
     if importlib.util.find_spec("build") is None:
-        pytest.skip("the 'build' package is not installed: pip install -e '.[build]'")
+        pytest.skip("the 'build' package is not installed: pip install -e '.[dev]'")
     dist = tmp_path / "dist"
     subprocess.run(
         [sys.executable, "-m", "build", "--outdir", str(dist), str(ROOT)],
