@@ -28,7 +28,8 @@ from .lock import folder_lock
 from .mesh import Mesh
 from .metrics import chamfer
 from .optimize.baseline import refine_largesteps
-from .optimize.refine import refine
+from .optimize.checkpoint import check_resume, run_identity
+from .optimize.refine import CHECKPOINT, refine
 from .optimize.report import before_after_png, loss_plot_png, render_metrics
 from .render.renderer import MeshRenderer
 
@@ -152,6 +153,8 @@ def refine_to_folder(
     out = Path(out_dir)
     check_output_path(out, list(inputs or []), files=RESULT_FILES)
     with folder_lock(out):
+        if resume:  # before anything is written: a refused resume leaves the folder as it was
+            check_resume(out / CHECKPOINT, run_identity(capture, mesh, cfg))
         _remove_results(out, formats)
         config_mod.save(cfg, out / "config.toml")
         if isinstance(cfg, LargeStepsConfig):

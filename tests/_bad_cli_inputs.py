@@ -1,4 +1,4 @@
-"""Bad inputs of issue #14 for ``refine``, ``relight``, ``bind`` and ``init`` (test helper).
+"""Bad inputs of issues #14 and #30 for ``refine``, ``relight``, ``bind`` and ``init`` (test helper).
 
 :func:`build_cases` writes a tiny generated scene and one bad input per case into a folder
 and returns, per case, the command line, the text the one-line error must contain, and the
@@ -10,6 +10,7 @@ entry point, printing a table (the by-hand reproduction of the issue).
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import stat
 import subprocess
@@ -79,6 +80,56 @@ def write_empty_masks(scene: Path, out: Path) -> Path:
     return out
 
 
+class _FullDisk:
+    """A file object whose writes fail as they do on a full disk (ENOSPC)."""
+
+    def __init__(self, fh):
+        self._fh = fh
+
+    def write(self, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._fh.close()
+
+    def __getattr__(self, name):
+        return getattr(self._fh, name)
+
+
+def fill_disk(monkeypatch, names: list[str]) -> None:
+    """Make writes of files named in ``names`` (a list the caller may change) fail with
+    ENOSPC: the atomic writer's temporary file is created, its first write fails."""
+    real = os.fdopen
+
+    def fdopen(fd, *args, **kwargs):
+        fh = real(fd, *args, **kwargs)
+        target = Path(os.readlink(f"/proc/self/fd/{fd}")).name
+        return _FullDisk(fh) if any(target.startswith(f".{n}.") for n in names) else fh
+
+    monkeypatch.setattr("mitremesh.atomic.os.fdopen", fdopen)
+
+
+#: a second process that holds the lock of folder argv[1] until it is killed
+HOLD_LOCK = """import sys, time
+from mitremesh.lock import folder_lock
+with folder_lock(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(300)
+"""
+
+
+def hold_lock(folder: Path) -> subprocess.Popen:
+    """Start a process that holds ``folder``'s lock; returns once it holds it."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(folder)],
+                            stdout=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
 def make_read_only(path: Path) -> None:
     """Make folder ``path`` unwritable, also for root (immutable flag; chmod otherwise)."""
     path.mkdir(parents=True, exist_ok=True)
@@ -94,6 +145,44 @@ def undo_read_only(path: Path) -> None:
         with contextlib.suppress(OSError, subprocess.CalledProcessError):
             subprocess.run(["chattr", "-i", str(path)], check=True, capture_output=True)
     path.chmod(stat.S_IRWXU)
+
+
+def write_cut_photo(scene: Path, out: Path, suffix: str = ".png") -> Path:
+    """A copy of the NeRF ``scene`` whose second photo is a ``suffix`` file cut to half."""
+    import json
+    import shutil
+
+    from mitremesh.io.images import read_raw, write_image
+
+    shutil.copytree(scene, out)
+    meta = json.loads((out / "transforms.json").read_text())
+    frame = meta["frames"][1]
+    old = out / frame["file_path"]
+    new = old.with_suffix(suffix)
+    if suffix != ".png":
+        write_image(new, read_raw(old)[..., :3])  # a JPEG has no alpha: the view has no mask
+        old.unlink()
+        frame["file_path"] = str(Path(frame["file_path"]).with_suffix(suffix))
+        (out / "transforms.json").write_text(json.dumps(meta))
+    data = new.read_bytes()
+    new.write_bytes(data[: len(data) // 2])
+    return out
+
+
+def write_checkpoint(scene: Path, out: Path, mesh, truncate: bool = False) -> Path:
+    """``out/checkpoint.npz`` of a ``--preset fast`` run of ``scene`` from ``mesh`` (as if
+    a run had stopped at step 1), cut to half its bytes with ``truncate``."""
+    from mitremesh.config import preset
+    from mitremesh.optimize.checkpoint import run_identity, save_checkpoint
+    from mitremesh.pipeline import load_capture
+
+    identity = run_identity(load_capture(scene), mesh, preset("fast"))
+    path = out / "checkpoint.npz"
+    save_checkpoint(path, mesh, 1, {"stats": {}, "call_index": 0, "identity": identity})
+    if truncate:
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+    return out
 
 
 def _refine(scene: Path, mesh: Path, out: Path, *extra: str) -> list[str]:
@@ -166,7 +255,55 @@ def build_cases(tmp: Path) -> dict[str, Case]:
             ["init", "--capture", str(scene), "--masks", "--resolution", "16", "--quiet",
              "--out", str(base / "hull.ply")], str(base), [base / "hull.ply"],
         )  # fmt: skip
+    _cases_30(tmp, scene, init, mesh, cases)
     return cases
+
+
+def _cases_30(tmp: Path, scene: Path, init: Path, mesh, cases: dict[str, Case]) -> None:
+    """The bad inputs of issue #30 that need no fault injection (see the test module)."""
+    from mitremesh.io.gaussian_ply import Gaussians, save_gaussians
+    from mitremesh.mesh import Mesh
+
+    for suffix in (".png", ".jpg"):
+        cut = write_cut_photo(scene, tmp / f"cut{suffix}", suffix)
+        out = tmp / f"o_cut{suffix}"
+        cases[f"refine_photo_cut_short{suffix.replace('.', '_')}"] = Case(
+            _refine(cut, init, out), f"view_001{suffix}: truncated", [out]
+        )
+    for name, text in (("negative", "-0.3"), ("nan", "nan")):
+        (tmp / f"lr_{name}.toml").write_text(f"[optim]\nlr = {text}\n")
+        out = tmp / f"o_lr_{name}"
+        argv = _refine(scene, init, out, "--config", str(tmp / f"lr_{name}.toml"))
+        cases[f"refine_config_lr_{name}"] = Case(argv, f"optim.lr: expected > 0, got {text}", [out])
+    damaged = write_checkpoint(scene, tmp / "o_damaged", mesh, truncate=True)
+    cases["refine_resume_damaged_checkpoint"] = Case(
+        _refine(scene, init, damaged, "--resume"), "checkpoint.npz: damaged checkpoint",
+        _results(damaged)[:3],
+    )  # fmt: skip
+    other = Mesh(mesh.positions * 1.01, mesh.faces, dict(mesh.attrs))
+    other_run = write_checkpoint(scene, tmp / "o_other", other)
+    cases["refine_resume_other_mesh"] = Case(
+        _refine(scene, init, other_run, "--resume"), "the initial mesh (--mesh / --init) is another",
+        _results(other_run)[:3],
+    )  # fmt: skip
+
+    depth = tmp / "depth_mm"
+    depth.mkdir()
+    for i in range(6):
+        np.save(depth / f"depth_{i:03d}.npy", np.full((32, 32), 3000, dtype=np.uint16))
+    cases["init_depth_uint16"] = Case(
+        ["init", "--capture", str(scene), "--depth", str(depth), "--resolution", "16", "--quiet",
+         "--out", str(tmp / "depth.ply")], "integer depth (uint16) has no unit",
+        [tmp / "depth.ply"],
+    )  # fmt: skip
+    z = np.zeros((0, 3))
+    empty = Gaussians(z, z, np.zeros((0, 4)), np.zeros(0), np.zeros((0, 1, 3)))
+    save_gaussians(tmp / "empty_gs.ply", empty)
+    cases["init_gaussians_empty"] = Case(
+        ["init", "--capture", str(scene), "--gaussians", str(tmp / "empty_gs.ply"),
+         "--resolution", "16", "--quiet", "--out", str(tmp / "gs.ply")],
+        "empty_gs.ply: holds 0 Gaussians", [tmp / "gs.ply"],
+    )  # fmt: skip
 
 
 def snapshot(folder: Path) -> dict[str, tuple[int, int]]:

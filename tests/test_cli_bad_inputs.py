@@ -1,5 +1,8 @@
-"""Issue #14: every bad input to ``refine``, ``relight``, ``bind`` and ``init`` gives one
-stderr line naming the file or field, exit code 2, no traceback, and writes nothing.
+"""Issues #14 and #30: every bad input to ``refine``, ``relight``, ``bind``, ``init``,
+``export-scene`` and ``batch`` gives one stderr line naming the file or field, exit code 2,
+no traceback, and writes nothing; faults while writing (a full disk, monkeypatched ENOSPC)
+name the file and the reason and leave no result that looks finished; a second run into a
+locked folder (a real second process holds the lock) is refused naming the first.
 
 The inputs are built by :mod:`tests._bad_cli_inputs` (a 6-view 32x32 generated scene).
 Each case runs through the real entry point :func:`mitremesh.cli.main` in-process (one
@@ -10,7 +13,9 @@ is the same after the failed run (inputs untouched, no partial result left).
 
 from __future__ import annotations
 
+import logging
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -20,7 +25,15 @@ import pytest
 from mitremesh.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _bad_cli_inputs import ROOT, build_cases, snapshot, undo_read_only  # noqa: E402
+from _bad_cli_inputs import (  # noqa: E402
+    ROOT,
+    _refine,
+    build_cases,
+    fill_disk,
+    hold_lock,
+    snapshot,
+    undo_read_only,
+)
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +61,28 @@ def _check(cases, name: str, capsys) -> None:
     assert snapshot(tmp) == before, "a failed run changed files"
 
 
+def _error_line(argv: list[str], capsys) -> str:
+    """Run ``argv`` in-process; its one stderr line (exit code 2, no traceback)."""
+    capsys.readouterr()
+    code = main(argv)
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, err
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert lines[0].startswith(f"mitremesh {argv[0]}: error: "), lines[0]
+    return lines[0]
+
+
+def _no_temp_files(folder: Path) -> None:
+    """No temporary file and no lock file left in ``folder``."""
+    left = [p.name for p in folder.iterdir() if p.name.startswith(".") or p.suffix == ".tmp"]
+    assert not left, left
+
+
+#: the files of a finished run besides the checkpoint and config.toml
+FINISHED = ("refined.ply", "stats.json", "before_after.png", "loss.png")
+
+
 def _names(command: str) -> list[str]:
     return [n for n in CASES if n.split("_")[0] == command]
 
@@ -68,6 +103,15 @@ CASES = [
     "bind_out_read_only",
     "init_out_under_file",
     "init_out_read_only",
+    # issue #30
+    "refine_photo_cut_short_png",
+    "refine_photo_cut_short_jpg",
+    "refine_config_lr_negative",
+    "refine_config_lr_nan",
+    "refine_resume_damaged_checkpoint",
+    "refine_resume_other_mesh",
+    "init_depth_uint16",
+    "init_gaussians_empty",
 ]
 
 
@@ -75,6 +119,59 @@ class TestRefine:
     @pytest.mark.parametrize("name", _names("refine"))
     def test_bad_input(self, cases, name, capsys):
         _check(cases, name, capsys)
+
+    @pytest.mark.parametrize("name", ["stats.json", "checkpoint.npz"])
+    def test_disk_full_leaves_no_finished_run(self, cases, monkeypatch, capsys, name):
+        """Row 1: the write fails with ENOSPC; one line names the file and "disk full", the
+        temporary file is gone, no result file is left; once there is room ``--resume``
+        finishes from the final checkpoint."""
+        tmp = cases[0]
+        out = tmp / f"o_full_{name}"
+        argv = _refine(tmp / "scene", tmp / "scene" / "init.ply", out)
+        full = [name]
+        fill_disk(monkeypatch, full)
+        line = _error_line(argv, capsys)
+        assert f"{out / name}: cannot write: disk full" in line, line
+        _no_temp_files(out)
+        assert not [n for n in FINISHED if (out / n).exists()]
+        if name == "stats.json":
+            full.clear()
+            assert main([*argv, "--resume"]) == 0
+            assert all((out / n).is_file() for n in FINISHED)
+
+    def test_second_run_into_a_locked_folder(self, cases, capsys, caplog):
+        """Row 2: a real second process holds ``--out``: the run exits 2 naming it and
+        changes nothing; once that process is killed its stale lock is taken over."""
+        from mitremesh.lock import LOCK_NAME, folder_lock
+
+        tmp = cases[0]
+        out = tmp / "o_locked"
+        holder = hold_lock(out)
+        try:
+            before = snapshot(tmp)
+            line = _error_line(_refine(tmp / "scene", tmp / "scene" / "init.ply", out), capsys)
+            assert f"in use by another mitremesh run (pid {holder.pid} on" in line, line
+            assert snapshot(tmp) == before
+        finally:
+            holder.send_signal(signal.SIGKILL)
+            holder.wait()
+        assert (out / LOCK_NAME).is_file()  # a killed process cannot release it
+        with caplog.at_level(logging.WARNING, logger="mitremesh.lock"), folder_lock(out):
+            pass
+        assert f"pid {holder.pid}" in caplog.text and "no longer running" in caplog.text
+        assert not (out / LOCK_NAME).exists()
+
+    def test_largesteps_without_its_extra(self, cases, monkeypatch, capsys):
+        """Row 10: checked before any work, with the pip command."""
+        tmp = cases[0]
+        monkeypatch.setitem(sys.modules, "cholespy", None)  # as if not installed
+        out = tmp / "o_largesteps"
+        argv = ["refine", "--capture", str(tmp / "scene"), "--mesh", str(tmp / "scene" / "init.ply"),
+                "--out", str(out), "--method", "largesteps", "--iterations", "1", "--quiet"]  # fmt: skip
+        line = _error_line(argv, capsys)
+        assert "--method largesteps needs the optional package 'cholespy'" in line, line
+        assert "pip install 'mitremesh[largesteps]'" in line
+        assert not out.exists()
 
 
 class TestRelight:
@@ -88,11 +185,76 @@ class TestBind:
     def test_bad_input(self, cases, name, capsys):
         _check(cases, name, capsys)
 
+    def test_disk_full_writing_the_ply(self, cases, monkeypatch, capsys):
+        tmp = cases[0]
+        out = tmp / "o_bind" / "g.ply"
+        out.parent.mkdir()
+        fill_disk(monkeypatch, ["g.ply"])
+        line = _error_line(["bind", "--mesh", str(tmp / "scene" / "init.ply"), "--out", str(out)],
+                           capsys)  # fmt: skip
+        assert f"{out}: cannot write: disk full (no space left on device)" in line, line
+        assert not list(out.parent.iterdir())
+
 
 class TestInit:
     @pytest.mark.parametrize("name", _names("init"))
     def test_bad_input(self, cases, name, capsys):
         _check(cases, name, capsys)
+
+    def test_integer_depth_reads_through_depth_scale(self, tmp_path):
+        from mitremesh.io.depth import read_depth
+
+        np = pytest.importorskip("numpy")
+        np.save(tmp_path / "d.npy", np.array([[0, 1500], [3000, 65535]], dtype=np.uint16))
+        d = read_depth(tmp_path / "d.npy", scale=0.001)
+        assert d.dtype == np.float32
+        np.testing.assert_allclose(d, [[0, 1.5], [3.0, 65.535]], rtol=1e-6)
+
+
+class TestExportScene:
+    def test_disk_full_writing_scene_xml(self, cases, monkeypatch, capsys):
+        tmp = cases[0]
+        xml = tmp / "o_export" / "scene.xml"
+        fill_disk(monkeypatch, ["scene.xml"])
+        argv = ["export-scene", "--capture", str(tmp / "scene"), "--mesh",
+                str(tmp / "scene" / "init.ply"), "--out", str(xml)]  # fmt: skip
+        line = _error_line(argv, capsys)
+        assert f"{xml}: cannot write: disk full (no space left on device)" in line, line
+        _no_temp_files(xml.parent)
+        assert not xml.exists()
+
+
+class TestBatch:
+    @pytest.fixture
+    def manifest(self, cases):
+        tmp = cases[0]
+        path = tmp / "jobs.toml"
+        path.write_text('out = "runs"\npreset = "fast"\neval = false\n[[job]]\nname = "band"\n'
+                        'capture = "scene"\nmesh = "scene/init.ply"\n')  # fmt: skip
+        return path
+
+    def test_ray_without_its_extra(self, manifest, monkeypatch, capsys):
+        monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
+        line = _error_line(["batch", str(manifest), "--ray", "local", "--quiet"], capsys)
+        assert "--ray needs the optional package 'ray'" in line, line
+        assert "pip install 'mitremesh[ray]'" in line
+        assert not (manifest.parent / "runs").exists()
+
+    def test_job_run_by_another_process(self, manifest, capsys):
+        """Row 2 for batch: the job's folder is locked by a real second process."""
+        job = manifest.parent / "runs" / "band"
+        holder = hold_lock(job)
+        try:
+            capsys.readouterr()
+            code = main(["batch", str(manifest), "--quiet"])
+            err = capsys.readouterr().err.strip()
+        finally:
+            holder.send_signal(signal.SIGKILL)
+            holder.wait()
+        assert code == 2, err
+        assert err.startswith("mitremesh batch: error: job 'band': out ") and "\n" not in err
+        assert f"in use by another mitremesh run (pid {holder.pid} on" in err, err
+        assert sorted(p.name for p in job.iterdir()) == [".mitremesh.lock"]  # the holder's
 
 
 def test_every_case_is_checked(cases):
