@@ -13,7 +13,7 @@ import importlib.util
 from .errors import InputError
 
 #: importable module -> the extra of ``pip install 'mitremesh[EXTRA]'`` that provides it
-EXTRAS = {"cholespy": "largesteps", "ray": "ray"}
+EXTRAS = {"cholespy": "largesteps", "ray": "ray", "pymeshlab": "asset", "xatlas": "asset"}
 
 
 def require_extra(module: str, feature: str) -> None:

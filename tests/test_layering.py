@@ -36,6 +36,7 @@ LAYERS = {
     "evaluate": 8,
     "bench": 8.2,
     "pipeline": 8.5,
+    "asset": 8.7,
     "cli": 9,
     "__main__": 9.5,
 }

@@ -68,10 +68,20 @@ def render_metrics(
     renderer.set_mesh(mesh.positions, mesh.faces, mesh.attrs["color"])
     if background is not None:
         renderer.set_background(background.render_color)
+
+    def render(i: int) -> dict:
+        return renderer.render(i, channels=("rgb", "alpha"), spp=spp, seed=20_000 + i)
+
+    return photo_metrics(render, capture, view_ids, background)
+
+
+def photo_metrics(render, capture, view_ids, background: Background | None = None) -> dict:
+    """:func:`render_metrics` of any renderer: ``render(i) -> {"rgb", "alpha"}`` gives view
+    ``i`` over the renderer's own background (``background.render_color`` when given)."""
     rows, renders = [], {}
     for i in (int(i) for i in view_ids):
         view = capture.views[i]
-        out = renderer.render(i, channels=("rgb", "alpha"), spp=spp, seed=20_000 + i)
+        out = render(i)
         img, photo = out["rgb"], view.image
         if background is not None:
             bg = background.image(i)

@@ -94,11 +94,38 @@ def photo_colors(
         colors: (V, 3) float64 in [0, 1], NaN where no view sees the vertex;
         seen: (V,) int64 number of views that saw each vertex.
     """
+    pos = np.asarray(positions, dtype=np.float64)
+    nrm = vertex_normals(pos, np.asarray(faces, dtype=np.int64))
+    return point_colors(pos, nrm, cameras, images, masks, visible, transfer)
+
+
+def point_colors(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cameras: Sequence[Camera],
+    images: Sequence[np.ndarray],
+    masks: Sequence[np.ndarray | None] | None,
+    visible: Callable[[int, np.ndarray], np.ndarray],
+    transfer: Callable[[np.ndarray], np.ndarray] | None = None,
+    resolution_weight: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`photo_colors` of surface points with given unit normals (e.g. texels).
+
+    Args:
+        points: (N, 3); normals: (N, 3) unit normals; other arguments as
+            :func:`photo_colors` (``visible(k, idx)`` tests points ``idx``).
+        resolution_weight: also weight each view by ``(fx / z)²``, the photo pixels per
+            unit area at the point (closer and longer-lens views resolve more detail).
+
+    Returns:
+        colors: (N, 3) float64 in [0, 1], NaN where no view sees the point;
+        seen: (N,) int64 number of views that saw each point.
+    """
     if len(cameras) != len(images):
         raise InputError(f"colours: {len(images)} images for {len(cameras)} cameras")
     masks = [None] * len(cameras) if masks is None else list(masks)
-    pos = np.asarray(positions, dtype=np.float64)
-    nrm = vertex_normals(pos, np.asarray(faces, dtype=np.int64))
+    pos = np.asarray(points, dtype=np.float64)
+    nrm = np.asarray(normals, dtype=np.float64)
     acc = np.zeros((len(pos), 3))
     wsum = np.zeros(len(pos))
     seen = np.zeros(len(pos), dtype=np.int64)
@@ -112,6 +139,8 @@ def photo_colors(
         idx, uv, w = view_weights(pos, nrm, cam, mask, lambda i, k=k: visible(k, i))
         if idx.size == 0:
             continue
+        if resolution_weight:
+            w = w * (cam.fx / cam.to_camera(pos[idx])[:, 2]) ** 2
         rgb = img[..., :3] if transfer is None else transfer(img[..., :3])
         col = sample_bilinear_xy(np.asarray(rgb, dtype=np.float32), uv[:, 0], uv[:, 1])
         acc[idx] += w[:, None] * col

@@ -1,0 +1,125 @@
+"""Texture fine-tuning by differentiable rendering against the training photos.
+
+The texels are the only unknowns: each step renders a few training views of the textured
+mesh (:class:`~mitremesh.asset.render.TexturedRenderer`), compares them with the photos
+exactly as refinement does (the capture's :class:`~mitremesh.io.background.Background`:
+renders composited onto a constant colour or onto the per-pixel photo background; the
+photometric loss ``(1 - w)·L1 + w·(1 - SSIM)`` of :func:`mitremesh.optimize.losses.rgb_loss`
+inside the mask eroded by ``rgb_mask_erode``, or inside the rendered coverage without
+masks), back-propagates the image gradients to the texture and takes one ``mi.ad.Adam``
+step (updates masked to the texels that received a gradient), clamped to [0, 1].
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..io.background import Background, composite
+from ..optimize.losses import rgb_loss
+from ..optimize.refine import erode
+from .render import TEXTURE_KEY, TexturedRenderer
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FinetuneConfig:
+    """Settings of :func:`finetune_texture`.
+
+    Attributes:
+        steps: optimizer steps (0 = none).
+        lr: Adam learning rate (texel values are in [0, 1]); on a generated 128² scene
+            (3000 faces, 512² texture, 40-80 steps) 0.01 raised the loss, 0.003 and 0.001
+            gained 0.95 and 0.97 dB held-out masked PSNR.
+        views_per_step: training views rendered per step.
+        spp: samples per pixel of each render.
+        ssim_weight: share of (1 - SSIM) in the loss, as ``LossConfig.ssim_weight``.
+        rgb_mask_erode: mask erosion (pixels) of the loss, as ``LossConfig.rgb_mask_erode``.
+        seed: view order and sample seeds.
+    """
+
+    steps: int = 0
+    lr: float = 0.002
+    views_per_step: int = 4
+    spp: int = 4
+    ssim_weight: float = 0.2
+    rgb_mask_erode: int = 1
+    seed: int = 0
+
+
+@dataclass
+class FinetuneReport:
+    """Losses per step and wall time of a fine-tuning run."""
+
+    steps: int = 0
+    losses: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def _view_loss(renderer, view, background: Background, i: int, cfg, seed: int, w: float) -> float:
+    """Render view ``i``, accumulate its texel gradient times ``w``; returns its loss."""
+    out = renderer.render(i, spp=cfg.spp, seed=seed)
+    bg = background.image(i)
+    rgb = out["rgb"] if bg is None else composite(out["rgb"], out["alpha"], bg)
+    mask = erode(view.mask, cfg.rgb_mask_erode)
+    if mask is None:
+        mask = erode(out["alpha"] > 0.5, cfg.rgb_mask_erode)
+    val, g = rgb_loss(rgb, background.photo(view), mask, cfg.ssim_weight)
+    renderer.backward(i, g * w)
+    return float(val)
+
+
+def finetune_texture(
+    renderer: TexturedRenderer,
+    capture,
+    background: Background,
+    cfg: FinetuneConfig,
+    train_ids=None,
+) -> FinetuneReport:
+    """Optimize ``renderer``'s texture against the training photos of ``capture``.
+
+    Args:
+        renderer: over the capture's cameras (view index = capture view index), its
+            background set to ``background.render_color``.
+        background: the capture's background (see :func:`mitremesh.optimize.report.capture_background`).
+        train_ids: the views to fit (default ``capture.train_ids``).
+
+    Returns:
+        A :class:`FinetuneReport`; the texture stays in ``renderer``.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    ids = [int(i) for i in (capture.train_ids if train_ids is None else train_ids)]
+    if not ids:
+        raise ValueError("finetune_texture: no training views")
+    report = FinetuneReport()
+    if cfg.steps <= 0:
+        return report
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    params = renderer.params
+    opt = mi.ad.Adam(lr=cfg.lr, mask_updates=True)
+    opt[TEXTURE_KEY] = params[TEXTURE_KEY]
+    params.update(opt)
+    k = min(cfg.views_per_step, len(ids))
+    for step in range(cfg.steps):
+        picked = rng.choice(ids, size=k, replace=False)
+        loss = 0.0
+        for j, i in enumerate(picked):
+            seed = step * 1000 + j
+            view = capture.views[i]
+            loss += _view_loss(renderer, view, background, int(i), cfg, seed, 1.0 / k) / k
+        opt.step()
+        opt[TEXTURE_KEY] = dr.clip(opt[TEXTURE_KEY], 0.0, 1.0)
+        params.update(opt)
+        report.losses.append(loss)
+        report.steps += 1
+        if step % 20 == 0 or step == cfg.steps - 1:
+            log.info("texture fine-tuning step %d/%d: loss %.5f", step + 1, cfg.steps, loss)
+    report.seconds = time.perf_counter() - t0
+    return report
