@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 
@@ -46,3 +47,26 @@ def test_overwrite_keeps_content_and_the_umask(tmp_path):
         os.umask(old)
     assert (tmp_path / "a.txt").read_text() == "second"
     assert _mode(tmp_path / "a.txt") == 0o640
+
+
+@pytest.mark.parametrize(
+    "err, reason",
+    [(errno.ENOSPC, "disk full (no space left on device)"), (errno.EROFS, "read-only file system"),
+     (errno.EACCES, "permission denied")],
+)  # fmt: skip
+def test_failed_write_names_the_file_and_reason_and_removes_its_temp_file(
+    tmp_path, monkeypatch, err, reason
+):
+    from mitremesh.errors import WriteError
+
+    def fail(src, dst):
+        raise OSError(err, os.strerror(err))
+
+    write_text_atomic(tmp_path / "a.txt", "old")
+    monkeypatch.setattr("mitremesh.atomic.os.replace", fail)
+    with pytest.raises(WriteError) as info:
+        write_text_atomic(tmp_path / "a.txt", "new")
+    assert str(info.value) == f"[Errno {err}] cannot write: {reason}: '{tmp_path / 'a.txt'}'"
+    assert info.value.filename == str(tmp_path / "a.txt")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]  # no temp file left
+    assert (tmp_path / "a.txt").read_text() == "old"  # the old file is kept whole

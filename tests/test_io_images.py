@@ -14,6 +14,7 @@ from mitremesh.io.images import (
     image_size,
     read_image,
     read_mask,
+    read_raw,
     resample_rows,
     write_image,
     write_mask,
@@ -134,3 +135,22 @@ def test_bad_files(tmp_path):
         image_size(tmp_path / "bad.png")
     with pytest.raises(InputError, match="unsupported image suffix"):
         write_image(tmp_path / "a.gif", _rgb())
+
+
+@pytest.mark.parametrize("suffix", [".jpg", ".png", ".tif", ".exr"])
+def test_photo_cut_short_is_refused(tmp_path, suffix):
+    """Issue #30: a photo cut to half its bytes is refused (OpenCV decoded a cut JPEG as
+    grey with only a printed warning); the message names the file and says so."""
+    from PIL import Image
+
+    rgb = (np.random.default_rng(0).random((48, 48, 3)) * 255).astype(np.uint8)
+    path = tmp_path / f"photo{suffix}"
+    if suffix == ".tif":  # Pillow writes the directory first, so the cut removes pixels
+        Image.fromarray(rgb).save(path)
+    else:
+        write_image(path, rgb.astype(np.float32) / 255)
+    assert read_raw(path).shape[:2] == (48, 48)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(FormatError, match=rf"photo\{suffix}: .*truncated"):
+        read_raw(path)
