@@ -210,7 +210,7 @@ def test_remesh_is_deterministic_and_reports():
     np.testing.assert_array_equal(a.positions, b.positions)
     assert ra.counts() == rb.counts()
     assert ra.collapsed > 0 and ra.split > 0 and ra.flipped > 0
-    assert list(ra.parents) == ["collapse", "split", "pack", "flip"]
+    assert list(ra.parents) == ["collapse", "split", "pack", "flip", "order"]
     assert ra.vertices_before == mesh.V and ra.vertices_after == a.V
     with pytest.raises(ValueError, match="rows"):
         ra.carry(np.zeros(mesh.V + 1))
@@ -235,3 +235,36 @@ def test_density_shrinks_thresholds_and_the_switch_turns_it_off():
     _, r2 = remesh(dense, RemeshConfig(use_density=False), 0)
     assert r1.split > r0.split
     assert r2.counts() == r0.counts()
+
+
+def test_spatial_order_keeps_the_surface_and_every_column():
+    from mitremesh.geometry import face_normals
+    from mitremesh.remesh.order import morton_codes, spatial_order
+
+    mesh = make_mesh("torus", 3, 1, 0.3, 1.2, 0.5)
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(mesh.V)  # a scrambled copy: neighbours far apart in memory
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(mesh.V)
+    scrambled = Mesh(
+        mesh.positions[perm],
+        inv[mesh.faces][rng.permutation(mesh.F)],
+        {"color": mesh.positions[perm] * 0.5, "ref_len": mesh.attrs["ref_len"][perm]},
+    )
+    out, parents, removed = spatial_order(scrambled)
+    assert removed == 0 and out.V == scrambled.V and out.F == scrambled.F
+    np.testing.assert_array_equal(out.positions, scrambled.positions[parents[:, 0]])
+    np.testing.assert_array_equal(out.attrs["color"], out.positions * 0.5)  # rows follow
+    codes = morton_codes(out.positions)
+    assert (np.diff(codes.astype(np.int64)) >= 0).all()  # vertices along the curve
+
+    # the same triangles with the same orientation (each as its rotation starting at min)
+    def canonical(p, f):
+        tri = p[f]  # (F, 3, 3)
+        n = face_normals(p, f)
+        key = np.round(np.concatenate([tri.mean(axis=1), n], axis=1), 9)
+        return key[np.lexsort(key.T[::-1])]
+
+    np.testing.assert_allclose(
+        canonical(out.positions, out.faces), canonical(scrambled.positions, scrambled.faces)
+    )

@@ -1,4 +1,4 @@
-"""The remesh orchestrator: collapse -> split -> pack -> (every m-th call) flip.
+"""The remesh orchestrator: collapse -> split -> pack -> (every m-th call) flip -> order.
 
 Thresholds come from the mesh's ``ref_len`` column, ε and (with TELC on) its ``density``
 column; they are recomputed after the collapse because merged vertices carry merged
@@ -19,6 +19,7 @@ from ..mesh import Mesh
 from .carry import carry_column
 from .collapse import collapse_edges
 from .flip import flip_edges
+from .order import spatial_order
 from .pack import pack
 from .split import split_edges
 from .thresholds import mesh_thresholds
@@ -34,7 +35,8 @@ class RemeshReport:
         collapsed, split, flipped: operation counts.
         vertices_before, faces_before, vertices_after, faces_after: mesh sizes.
         parents: operation name -> (V_op, 2) int64 parent map, in the order applied
-            ("collapse", "split", "pack" and, when flips ran, "flip").
+            ("collapse", "split", "pack", when flips ran "flip", and with
+            ``cfg.spatial_order`` "order").
         seconds: operation name -> wall time in seconds.
     """
 
@@ -149,6 +151,11 @@ def remesh(
         t = time.perf_counter()
         mesh, rep.parents["flip"], rep.flipped = flip_edges(mesh, rng=rng)
         rep.seconds["flip"] = time.perf_counter() - t
+
+    if cfg.spatial_order:
+        t = time.perf_counter()
+        mesh, rep.parents["order"], _ = spatial_order(mesh)
+        rep.seconds["order"] = time.perf_counter() - t
 
     rep.vertices_after, rep.faces_after = mesh.V, mesh.F
     log.debug("remesh call %d: %s", call_index, rep.counts())
