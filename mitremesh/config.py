@@ -272,6 +272,11 @@ class RemeshConfig:
         max_growth: one remesh call may grow the vertex count at most by this factor
             (0 = unlimited); with TELC it stops textured regions from exploding at once.
             Allowed: >= 0 (0 = unlimited).
+        spatial_order: end each remesh call by putting vertices and faces in Morton
+            order (:func:`mitremesh.remesh.order.spatial_order`) so that neighbours stay
+            near in memory; the geometry does not change. On a 311k-vertex mesh grown by
+            remeshing (a loaded machine): the regularizers 0.59 -> 0.35 s, the remesh call
+            3.2 -> 1.9 s, the topology rebuild 3.2 -> 1.7 s, the BVH update 1.17 -> 1.01 s.
     """
 
     epsilon: float = 0.5
@@ -283,6 +288,7 @@ class RemeshConfig:
     shortest_prob: float = 0.8
     seed: int = 0
     max_growth: float = 2.0
+    spatial_order: bool = True
 
     RANGES: ClassVar[dict[str, str]] = {
         "epsilon": "in [0, 1)",
