@@ -10,7 +10,14 @@ dense mesh), :mod:`.render` (the textured mesh through the project's integrator)
 
 from __future__ import annotations
 
-from .export import AssetConfig, AssetResult, asset_metrics, export_asset, make_asset
+from .export import (
+    AssetConfig,
+    AssetResult,
+    asset_metrics,
+    export_asset,
+    finetune_asset,
+    make_asset,
+)
 from .finetune import FinetuneConfig
 
 __all__ = [
@@ -19,5 +26,6 @@ __all__ = [
     "FinetuneConfig",
     "asset_metrics",
     "export_asset",
+    "finetune_asset",
     "make_asset",
 ]

@@ -2,10 +2,11 @@
 
 :func:`uv_atlas` splits a mesh into charts and packs them into one square texture with
 xatlas (LSCM charts, ``padding`` texels of gutter between charts, packed for bilinear
-lookups). xatlas may return a chart mirrored (all of its triangles clockwise in UV); such
-charts are reflected within their own bounding box, which keeps the packing, so that every
-UV triangle turns the same way as its 3D face (counter-clockwise in the OBJ convention of
-:mod:`mitremesh.io.textured`).
+lookups). Within a chart every UV triangle turns the same way (:func:`flipped_faces` finds
+folds); xatlas returns some charts mirrored as a whole, which a colour texture does not mind
+(each texel still maps to one surface point). Reflecting them in their bounding boxes was
+tried and dropped: xatlas packs charts by shape, so mirrored charts then overlapped their
+neighbours (34 texels on a 1280-face sphere at 256²).
 
 :func:`texel_hits` finds, for every texel centre, the triangle that covers it and its
 barycentrics by ray casting the flat UV layout with Mitsuba (one vectorized query).
@@ -57,15 +58,12 @@ def signed_uv_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
-def _unmirror(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray) -> np.ndarray:
-    """Reflect, in u within its bounding box, every chart whose area sum is negative."""
-    uv = uv.copy()
-    area = np.bincount(chart, weights=signed_uv_areas(uv, faces), minlength=chart.max() + 1)
-    for c in np.flatnonzero(area < 0):
-        verts = np.unique(faces[chart == c])
-        u = uv[verts, 0]
-        uv[verts, 0] = u.min() + u.max() - u
-    return uv
+def flipped_faces(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """(F,) bool: UV triangles that turn against their chart's majority (folds), or have
+    no area."""
+    area = signed_uv_areas(uv, faces)
+    sign = np.sign(np.bincount(chart, weights=area, minlength=chart.max() + 1))
+    return area * sign[chart] <= 0
 
 
 def uv_atlas(positions: np.ndarray, faces: np.ndarray, resolution: int, padding: int = 4) -> Atlas:
@@ -98,7 +96,9 @@ def uv_atlas(positions: np.ndarray, faces: np.ndarray, resolution: int, padding:
     chart = np.asarray(vchart, dtype=np.int64)[new_faces[:, 0]]
     # xatlas's v runs down the image (row 0 at v = 0); ours runs up (OBJ convention).
     uv = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float64)
-    uv = _unmirror(uv, new_faces, chart)
+    flipped = flipped_faces(uv, new_faces, chart)
+    if flipped.any():
+        log.warning("atlas: %d UV triangles fold over in their chart", int(flipped.sum()))
     log.info(
         "atlas: %d charts, %d -> %d vertices, %.0f%% of the texture used",
         int(chart.max()) + 1,

@@ -19,6 +19,7 @@ import logging
 
 import numpy as np
 
+from ..geometry import edge_table
 from ..mesh import Mesh, MeshError, validate
 
 log = logging.getLogger(__name__)
@@ -26,11 +27,8 @@ log = logging.getLogger(__name__)
 
 def _nonmanifold_faces(faces: np.ndarray) -> np.ndarray:
     """(F,) bool: faces with an edge shared by more than two faces."""
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    key = e[:, 0] * (int(faces.max()) + 1) + e[:, 1]
-    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    bad = (counts > 2)[inv].reshape(3, -1)
-    return bad.any(axis=0)
+    table = edge_table(faces, int(faces.max()) + 1)
+    return (table.count > 2)[table.face_edges].any(axis=1)
 
 
 def _quadric_collapse(positions: np.ndarray, faces: np.ndarray, target: int):

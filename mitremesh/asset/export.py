@@ -16,6 +16,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..atomic import check_output_path, write_json_atomic
 from ..errors import InputError
 from ..extras import require_extra
@@ -29,7 +31,7 @@ from ..render.renderer import MeshRenderer
 from .atlas import pad_texture, uv_atlas
 from .bake import bake_texture, dense_colors
 from .decimate import decimate
-from .finetune import FinetuneConfig, finetune_texture
+from .finetune import FinetuneConfig, FinetuneReport, finetune_texture
 from .render import TexturedRenderer
 
 log = logging.getLogger(__name__)
@@ -48,6 +50,8 @@ class AssetConfig:
         padding: gutter between atlas charts in texels.
         background: behind the object in the photos (``RefineConfig.background``).
         spp: samples per pixel of evaluation renders.
+        color_space: what the mesh's colours hold, ``srgb`` or ``linear``, when no capture
+            is given (with one: the capture's, ``capture.meta["color_space"]``).
         finetune: texture fine-tuning (``finetune.steps`` 0 = off).
     """
 
@@ -56,6 +60,7 @@ class AssetConfig:
     padding: int = 4
     background: str = "auto"
     spp: int = 4
+    color_space: str = "srgb"
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
 
 
@@ -69,6 +74,8 @@ class AssetResult:
         report: JSON-ready counts and seconds per phase.
         background: the capture's Background (None without a capture).
         renderer: a TexturedRenderer over the capture's cameras (None without a capture).
+        covered: (R, R) bool texels on a triangle (the rest is gutter, see
+            :func:`mitremesh.asset.atlas.pad_texture`).
         files: the files written (:func:`export_asset`).
     """
 
@@ -77,6 +84,7 @@ class AssetResult:
     report: dict
     background: object = None
     renderer: TexturedRenderer | None = None
+    covered: np.ndarray | None = None
     files: list[Path] = field(default_factory=list)
 
 
@@ -108,7 +116,7 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
     seconds["decimate"], t = time.perf_counter() - t, time.perf_counter()
     atlas = uv_atlas(light.positions, light.faces, cfg.texture, cfg.padding)
     seconds["atlas"], t = time.perf_counter() - t, time.perf_counter()
-    background, views, space = None, None, "srgb"
+    background, views, space = None, None, cfg.color_space
     if capture is not None:
         space = capture.meta.get("color_space", "srgb")
         probe = MeshRenderer(capture.cameras)
@@ -119,15 +127,10 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
     asset = TexturedMesh(
         light.positions[atlas.vmap], atlas.faces, atlas.uv, texture, nrm[atlas.vmap], space
     )
-    renderer, tune = None, None
+    renderer = None
     if capture is not None:
         renderer = TexturedRenderer(capture.cameras, asset, spp=cfg.spp)
         renderer.set_background(background.render_color)
-        if cfg.finetune.steps > 0:
-            tune = finetune_texture(renderer, capture, background, cfg.finetune)
-            asset.texture = pad_texture(renderer.texture, covered)
-            renderer.set_texture(asset.texture)
-            seconds["finetune"] = time.perf_counter() - t
     report = {
         "dense": {"vertices": dense.V, "faces": dense.F},
         "light": {"vertices": light.V, "faces": light.F, "repairs": fixes},
@@ -137,12 +140,29 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
         "config": asdict(cfg),
         "seconds": seconds,
     }
-    if tune is not None:
-        report["finetune"] = {"steps": tune.steps, "loss_first": tune.losses[0],
-                              "loss_last": tune.losses[-1]}  # fmt: skip
     if background is not None:
         report["background"] = background.summary()
-    return AssetResult(asset, light, report, background, renderer)
+    result = AssetResult(asset, light, report, background, renderer, covered)
+    if cfg.finetune.steps > 0:
+        finetune_asset(result, capture, cfg.finetune)
+    return result
+
+
+def finetune_asset(result: AssetResult, capture, cfg: FinetuneConfig) -> FinetuneReport:
+    """Fine-tune ``result``'s texture in place against ``capture``'s training photos (then
+    refill the gutter from the tuned charts); adds ``finetune`` to its report."""
+    if result.renderer is None:
+        raise ValueError("finetune_asset: the asset was made without a capture")
+    tune = finetune_texture(result.renderer, capture, result.background, cfg)
+    result.asset.texture = pad_texture(result.renderer.texture, result.covered)
+    result.renderer.set_texture(result.asset.texture)
+    result.report["seconds"]["finetune"] = tune.seconds
+    result.report["finetune"] = {
+        "steps": tune.steps,
+        "loss_first": tune.losses[0] if tune.losses else None,
+        "loss_last": tune.losses[-1] if tune.losses else None,
+    }
+    return tune
 
 
 def asset_metrics(result: AssetResult, capture, view_ids=None, spp: int | None = None) -> dict:

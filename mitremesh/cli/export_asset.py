@@ -52,6 +52,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--finetune-lr", type=float, default=ft.lr, help=f"Adam step ({ft.lr})")
     p.add_argument(
+        "--color-space",
+        choices=["srgb", "linear"],
+        default=d.color_space,
+        help="what the mesh's colours hold without --capture (default srgb; with a capture: "
+        "the photos')",
+    )
+    p.add_argument(
         "--background",
         default=d.background,
         help="behind the object in the photos: auto (default), photo, black, white or R,G,B",
@@ -83,7 +90,9 @@ def run(args) -> int:
     from ..lock import folder_lock
 
     _check(args)
-    cfg = AssetConfig(padding=args.padding, background=args.background)
+    cfg = AssetConfig(
+        padding=args.padding, background=args.background, color_space=args.color_space
+    )
     cfg.finetune.lr = args.finetune_lr
     inputs = [args.mesh, args.capture]
     if args.capture is not None and args.capture.is_file():
