@@ -25,6 +25,11 @@ GRADIENT_TOL = 0.3
 
 STATE = {"m1": 3, "m2": 1, "nu": 1, "c_m1": 3, "c_m2": 3}
 
+#: per-vertex column: the last smoothed position step, the start of the next step's solve
+#: (the step's moments change by a fifth per step, so the previous solution is close).
+#: 311k vertices, tolerance 0.1: 10 CG iterations from the Jacobi start, ITERS_WARM from it.
+STEP_PREV = "step_prev"
+
 #: per-vertex column: the exponential moving average of the positions in the final phase.
 POSITION_EMA = "pos_ema"
 
@@ -145,7 +150,13 @@ class AdaptiveOptimizer:
         nu[:] = np.linalg.norm(velocity, axis=1, keepdims=True)
         step = mesh.attrs["ref_len"] * velocity
         if smoother is not None:
-            step = smoother.solve(step)
+            prev = mesh.attrs.get(STEP_PREV)
+            warm = prev if prev is not None and prev.any() else None
+            step = smoother.solve(step, x0=warm)
+            if prev is None:
+                mesh.set_attr(STEP_PREV, step.copy())
+            else:
+                prev[:] = step
         if extension is not None:
             free = extension.free
             own = mesh.attrs["ref_len"][free] * m1h[free] / max(median_rms, 1e-8)

@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from .. import backend
 from ..config import RefineConfig
-from ..geometry import bbox_diagonal, mean_edge_length, vertex_normals
+from ..geometry import adjacency, bbox_diagonal, edge_table, mean_edge_length, vertex_normals
 from ..io.background import Background, composite
 from ..io.capture import downscale_view
 from ..io.images import resize_image
@@ -35,6 +35,7 @@ from .views import (
     density_maps,
     estimate_colors,
     initial_silhouette_error,
+    mesh_visibility,
     pseudo_gt_trust,
     render_pseudo_gt,
     seen_counts,
@@ -180,6 +181,7 @@ class _Run:
     reg: Regularizer | None = None
     smoother: LaplacianSmoother | None = None
     extension: HarmonicExtension | None = None
+    topology: object = None  # geometry.EdgeTable of state.faces (rebuilt with them)
     w_geo: tuple = (0.0, 0.0)  # pseudo-GT depth and normal weights: w_geo times the trust
     pseudo_gt: dict = field(default_factory=dict)  # its silhouette error and trust (stats)
     stats: dict = field(default_factory=dict)
@@ -382,17 +384,19 @@ def _topology_changed(run: _Run, resumed: bool = False) -> None:
     rebuilds exactly the smoother the interrupted one was using.
     """
     state, lam = run.state, _smooth_lambda(run)
-    run.reg = Regularizer(state.V, state.faces)
+    run.topology = edge_table(state.faces, state.V)  # one table serves every operator
+    adj = adjacency(state.V, state.faces, run.topology.edges)
+    run.reg = Regularizer(state.V, state.faces, run.topology)
     run.smoother = None
     if lam > 0:
         if not (resumed and SMOOTH_NORMALS in state.attrs):
             state.set_attr(SMOOTH_NORMALS, vertex_normals(state.positions, state.faces))
         normals = state.attrs[SMOOTH_NORMALS]
-        run.smoother = LaplacianSmoother(state.V, state.faces, lam, normals=normals)
+        run.smoother = LaplacianSmoother(state.V, state.faces, lam, normals=normals, adj=adj)
     run.extension = None
     seen = state.attrs.get(VIEWS_SEEN)
     if run.cfg.optim.extend_unseen and seen is not None:
-        run.extension = HarmonicExtension(state.V, state.faces, seen[:, 0] <= 0)
+        run.extension = HarmonicExtension(state.V, state.faces, seen[:, 0] <= 0, adj=adj)
 
 
 def _smooth_lambda(run: _Run) -> float:
@@ -404,14 +408,19 @@ def _smooth_lambda(run: _Run) -> float:
     return lam
 
 
-def _update_density(run: _Run) -> None:
+def _update_density(run: _Run, visible: dict | None = None) -> None:
+    """Redo the TELC density column on the current mesh (``visible``: each training view's
+    occlusion test of it, the renderer holding it; tested here when None)."""
     state = run.state
     with run.timer("density"):
-        run.renderer.set_mesh(state.positions, state.faces, state.attrs["color"])
+        if visible is None:
+            visible = mesh_visibility(run.renderer, state, run.train_ids)
         normals = (
             vertex_normals(state.positions, state.faces) if run.cfg.remesh.density_cos else None
         )
-        f = vertex_texture_density(run.renderer, run.capture, run.dmaps, state.positions, normals)
+        f = vertex_texture_density(
+            run.renderer, run.capture, run.dmaps, state.positions, normals, visible
+        )
         state.set_attr("density", f)
 
 
@@ -466,7 +475,7 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
         run.train_ids, size=min(cfg.views_per_step, len(run.train_ids)), replace=False
     )
     with timer("scene_update"):
-        renderer.set_mesh(state.positions, state.faces, state.attrs["color"])
+        renderer.set_mesh(state.positions, state.faces, state.attrs["color"], table=run.topology)
     terms: dict[str, float] = defaultdict(float)
     for j, v in enumerate(int(v) for v in views):
         seed = int(step * 64 + j)
@@ -538,21 +547,29 @@ def _remesh_phase(run: _Run) -> None:
             run.state, cfg.remesh, call_index=run.call_index, min_length=run.edge_limits["telc_min"]
         )
         run.call_index += 1
-        every = cfg.visibility_every
-        if cfg.optim.extend_unseen and every > 0 and run.call_index % every == 0:
-            _update_seen(run)
+    k, every = run.call_index, cfg.visibility_every
+    seen_due = cfg.optim.extend_unseen and every > 0 and k % every == 0
+    density_due = run.use_density and cfg.density_every > 0 and k % cfg.density_every == 0
+    visible = None
+    if seen_due or density_due:  # one occlusion pass serves both
+        with run.timer("visibility"):
+            visible = mesh_visibility(run.renderer, run.state, run.train_ids)
+    if seen_due:
+        _update_seen(run, visible)
+    with run.timer("remesh"):
         _topology_changed(run)
     run.stats["remesh"].append({"step": done, **report.counts()})
     run.stats["vertices"].append([done, run.state.V])
-    if run.use_density and cfg.density_every > 0 and run.call_index % cfg.density_every == 0:
-        _update_density(run)
+    if density_due:
+        _update_density(run, visible)
 
 
-def _update_seen(run: _Run) -> None:
-    """Redo ``VIEWS_SEEN`` on the current mesh (surface that came into view moves freely)."""
+def _update_seen(run: _Run, visible: dict) -> None:
+    """Redo ``VIEWS_SEEN`` on the current mesh (surface that came into view moves freely);
+    ``visible`` as :func:`_update_density`'s."""
     state = run.state
     with run.timer("visibility"):
-        seen = seen_counts(run.renderer, run.capture, run.train_ids, state)
+        seen = seen_counts(run.renderer, run.capture, run.train_ids, state, visible)
     state.set_attr(VIEWS_SEEN, seen[:, None].astype(np.float64))
 
 

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry import edge_lengths, row_products, scatter_add, uniform_laplacian, unique_edges
+from ..geometry import (
+    EdgeTable,
+    edge_lengths,
+    row_products,
+    scatter_add,
+    uniform_laplacian,
+    unique_edges,
+)
 
 
 def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0):
@@ -98,11 +105,18 @@ def normal_consistency_loss(
 
 
 class Regularizer:
-    """Caches the topology-dependent matrices; rebuild after every remesh."""
+    """Caches the topology-dependent matrices; rebuild after every remesh.
 
-    def __init__(self, num_vertices: int, faces: np.ndarray):
+    ``table``: the :func:`~mitremesh.geometry.edge_table` of ``faces`` when the caller has
+    it already (one table serves every topology-dependent operator of a step).
+    """
+
+    def __init__(self, num_vertices: int, faces: np.ndarray, table: EdgeTable | None = None):
         self.faces = faces
-        self.edges, face_edges = unique_edges(faces)  # (E, 2), (F, 3)
+        if table is None:
+            self.edges, face_edges = unique_edges(faces)  # (E, 2), (F, 3)
+        else:
+            self.edges, face_edges = table.edges, table.face_edges
         self.lap = uniform_laplacian(num_vertices, faces, self.edges)
         self.adj_mean = face_adjacency_mean(faces, face_edges)
         self.adj_mean_t = self.adj_mean.T.tocsr()

@@ -37,6 +37,8 @@ class LaplacianSmoother:
         dtype: precision of the CG iterations. float32 (the default) halves the memory
             traffic, which sets the cost, and suits the default tolerance; a tolerance
             below ~1e-5 needs float64.
+        adj: the (V, V) 0/1 vertex adjacency of ``faces``
+            (:func:`~mitremesh.geometry.adjacency`) when the caller has it already.
     """
 
     def __init__(
@@ -49,13 +51,14 @@ class LaplacianSmoother:
         normals: np.ndarray | None = None,
         normal_power: float = 4.0,
         dtype: type = np.float32,
+        adj: sp.csr_matrix | None = None,
     ):
         if lam < 0:
             raise ValueError(f"LaplacianSmoother: lam must be >= 0, got {lam}")
         self.lam = float(lam)
         self.tol = float(tol)
         self.maxiter = int(maxiter)
-        adj = adjacency(num_vertices, faces).tocoo()
+        adj = (adjacency(num_vertices, faces) if adj is None else adj).tocoo()
         if normals is None:
             w = np.ones(len(adj.data))
         else:  # feature-aware: no smoothing across creases, rims and thin walls
@@ -72,21 +75,28 @@ class LaplacianSmoother:
         self.scaled = scaled.tocsr().astype(dtype)
         self.iterations = 0  # of the last solve
 
-    def solve(self, b: np.ndarray, tol: float | None = None) -> np.ndarray:
+    def solve(
+        self, b: np.ndarray, tol: float | None = None, x0: np.ndarray | None = None
+    ) -> np.ndarray:
         """x (V, k) with (I + λL) x = b (V, k), to the relative tolerance ``tol`` (default:
         the smoother's).
 
-        The tolerance is on the Jacobi-scaled residual of each column; the start is the
-        Jacobi solution D⁻¹b, exact where the field is locally constant. The columns run as
-        contiguous rows of a (k, V) array with in-place updates: at 57k vertices the array
-        passes over a row-major (V, 3) array, not the sparse products, set the cost.
+        The tolerance is on the Jacobi-scaled residual of each column; the start is ``x0``
+        (V, k) when given (warm start: the solution of a nearby right-hand side, e.g. the
+        previous step's) and else the Jacobi solution D⁻¹b, exact where the field is
+        locally constant. The columns run as contiguous rows of a (k, V) array with
+        in-place updates: at 57k vertices the array passes over a row-major (V, 3) array,
+        not the sparse products, set the cost.
         """
         b = np.asarray(b, dtype=np.float64)
         if self.lam == 0:
             return b.copy()
         a, scale = self.scaled, self.scale
         rhs = (np.ascontiguousarray(b.T) * scale).astype(a.dtype)  # (k, V), scaled
-        y = rhs.copy()  # the scaled Jacobi start
+        if x0 is None:
+            y = rhs.copy()  # the scaled Jacobi start
+        else:  # x = S y
+            y = (np.ascontiguousarray(np.asarray(x0, dtype=np.float64).T) / scale).astype(a.dtype)
 
         def dots(u, v):
             return np.einsum("ij,ij->i", u, v)[:, None]
@@ -131,13 +141,20 @@ class HarmonicExtension:
         num_vertices: V.
         faces: (F, 3) int faces of the current topology.
         free: (V,) bool, True for the vertices whose step is replaced.
+        adj: the (V, V) vertex adjacency of ``faces`` when the caller has it already.
     """
 
     #: diagonal shift of L_ff (degrees are >= 1): makes regions without a seen neighbour
     #: non-singular (their step is 0) and leaves the others' steps within ~1e-7 relative.
     SHIFT = 1e-8
 
-    def __init__(self, num_vertices: int, faces: np.ndarray, free: np.ndarray):
+    def __init__(
+        self,
+        num_vertices: int,
+        faces: np.ndarray,
+        free: np.ndarray,
+        adj: sp.csr_matrix | None = None,
+    ):
         free = np.asarray(free, dtype=bool)
         if free.shape != (num_vertices,):
             raise ValueError(
@@ -148,7 +165,7 @@ class HarmonicExtension:
         self._solve = None
         if len(self.free) == 0:
             return
-        adj = adjacency(num_vertices, faces).tocsr()
+        adj = (adjacency(num_vertices, faces) if adj is None else adj).tocsr()
         deg = np.asarray(adj.sum(axis=1)).ravel()
         a_ff = adj[self.free][:, self.free]
         self.coupling = adj[self.free][:, self.fixed].tocsr()  # A_fs

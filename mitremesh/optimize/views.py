@@ -13,8 +13,9 @@ import logging
 import numpy as np
 
 from ..density import density_map, to_gray, vertex_density
+from ..geometry import vertex_normals
 from ..mesh import Mesh
-from ..render.photo_colors import coverage, fill_unseen, photo_colors
+from ..render.photo_colors import coverage, fill_unseen, photo_colors, view_weights
 from ..render.renderer import MeshRenderer
 
 log = logging.getLogger(__name__)
@@ -99,14 +100,37 @@ def view_counts(
     )
 
 
-def seen_counts(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> np.ndarray:
+def seen_counts(
+    renderer: MeshRenderer, capture, view_ids, mesh: Mesh, visible: dict | None = None
+) -> np.ndarray:
     """(V,) int64: how many of the views ``view_ids`` see each vertex of ``mesh`` (one
-    visibility rule); loads ``mesh`` into the renderer (primal only)."""
+    visibility rule).
+
+    Without ``visible`` it loads ``mesh`` into the renderer (primal only) and tests
+    occlusion there; ``visible`` maps each view to the (V,) occlusion test of ``mesh``
+    (:func:`mesh_visibility`, the renderer already holding ``mesh``), shared with the
+    texture density of the same remesh call.
+    """
+    if visible is None:
+        visible = mesh_visibility(renderer, mesh, view_ids)
+    pos = np.asarray(mesh.positions, dtype=np.float64)
+    nrm = vertex_normals(pos, mesh.faces)
+    seen = np.zeros(mesh.V, dtype=np.int64)
+    for i in (int(i) for i in view_ids):
+        view, vis = capture.views[i], visible[i]
+        idx, _, _ = view_weights(pos, nrm, view.camera, view.mask, lambda j, vis=vis: vis[j])
+        seen[idx] += 1
+    return seen
+
+
+def mesh_visibility(renderer: MeshRenderer, mesh: Mesh, view_ids) -> dict[int, np.ndarray]:
+    """Load ``mesh`` into the renderer (primal only) and return each view's (V,) bool
+    occlusion test (:meth:`MeshRenderer.visibility`)."""
     grey = np.full((mesh.V, 3), 0.5)
     renderer.set_mesh(
         mesh.positions, mesh.faces, mesh.attrs.get("color", grey), requires_grad=False
     )
-    return view_counts(renderer, capture, view_ids, mesh)[1]
+    return {int(i): renderer.visibility(int(i)) for i in view_ids}
 
 
 def view_coverage(renderer: MeshRenderer, capture, view_ids, mesh: Mesh) -> tuple[np.ndarray, dict]:
@@ -155,11 +179,14 @@ def vertex_texture_density(
     maps: dict[int, np.ndarray],
     positions: np.ndarray,
     normals: np.ndarray | None = None,
+    visible: dict | None = None,
 ) -> np.ndarray:
     """(V, 1) TELC density f ∈ [0, 1] of the renderer's current mesh (vertices ``positions``,
-    unit ``normals`` for the foreshortening correction of :func:`vertex_density`)."""
+    unit ``normals`` for the foreshortening correction of :func:`vertex_density`;
+    ``visible``: each view's occlusion test when the caller has it, see
+    :func:`mesh_visibility`)."""
     ids = sorted(maps)
     cams = [capture.views[i].camera for i in ids]
-    visible = [renderer.visibility(i) for i in ids]
-    f = vertex_density(positions, cams, [maps[i] for i in ids], visible, normals=normals)
+    vis = [renderer.visibility(i) if visible is None else visible[i] for i in ids]
+    f = vertex_density(positions, cams, [maps[i] for i in ids], vis, normals=normals)
     return np.asarray(f, dtype=np.float64).reshape(-1, 1)

@@ -97,14 +97,17 @@ class MeshRenderer:
         colors: np.ndarray | None = None,
         *,
         requires_grad: bool = True,
+        table=None,
     ) -> None:
         """Replace the mesh in place (sizes may change; rebuilds the BVH once).
 
         Args:
             positions: (V, 3); faces: (F, 3) int; colors: (V, 3) in [0, 1] (None = grey).
             requires_grad: False for primal-only use (pseudo-GT renders, visibility).
+            table: the :func:`~mitremesh.geometry.edge_table` of ``faces``, when the
+                caller has it (saves a second build after a topology change).
         """
-        self._scene.update(positions, faces, colors, requires_grad=requires_grad)
+        self._scene.update(positions, faces, colors, requires_grad=requires_grad, table=table)
         self._last.clear()
 
     def set_background(self, rgb) -> None:

@@ -27,7 +27,7 @@ import numpy as np
 
 from .. import backend
 from ..backend import keys
-from ..geometry import edge_table
+from ..geometry import EdgeTable, edge_table
 
 log = logging.getLogger(__name__)
 
@@ -112,11 +112,13 @@ def pad_mesh(
 NO_FACE = 0xFFFFFFFF
 
 
-def silhouette_edge_table(faces: np.ndarray) -> np.ndarray:
+def silhouette_edge_table(faces: np.ndarray, table: EdgeTable | None = None) -> np.ndarray:
     """Undirected edges with their two faces, for silhouette detection.
 
     Args:
         faces: (F, 3) int.
+        table: the :func:`~mitremesh.geometry.edge_table` of ``faces`` when the caller has
+            it already.
 
     Returns:
         (5, E) uint32 rows: v0, v1 (the edge, oriented as in its first face f0), o0 (the
@@ -124,18 +126,18 @@ def silhouette_edge_table(faces: np.ndarray) -> np.ndarray:
         NO_FACE on boundary and non-manifold edges) and 3 * f0 + (corner of v0 in f0).
     """
     f = np.asarray(faces, dtype=np.int64)
-    edges = edge_table(f, int(f.max()) + 1 if f.size else 1)
+    edges = table if table is not None else edge_table(f, int(f.max()) + 1 if f.size else 1)
     n_e = len(edges.count)
     h0, h1 = edges.halves[:, 0], np.maximum(edges.halves[:, 1], 0)
     f0, c0 = np.divmod(h0, 3)
     f1, c1 = np.divmod(h1, 3)
-    table = np.empty((5, n_e), np.uint32)
-    table[0] = f[f0, c0]
-    table[1] = f[f0, (c0 + 1) % 3]
-    table[2] = f[f0, (c0 + 2) % 3]
-    table[3] = np.where(edges.count == 2, f[f1, (c1 + 2) % 3], NO_FACE)
-    table[4] = h0
-    return table
+    rows = np.empty((5, n_e), np.uint32)
+    rows[0] = f[f0, c0]
+    rows[1] = f[f0, (c0 + 1) % 3]
+    rows[2] = f[f0, (c0 + 2) % 3]
+    rows[3] = np.where(edges.count == 2, f[f1, (c1 + 2) % 3], NO_FACE)
+    rows[4] = h0
+    return rows
 
 
 def to_drjit(cls, array: np.ndarray, dtype) -> object:
@@ -242,6 +244,7 @@ class MeshScene:
         colors: np.ndarray | None = None,
         *,
         requires_grad: bool = True,
+        table: EdgeTable | None = None,
     ) -> None:
         """Replace the mesh (any V, F); rebuilds the BVH.
 
@@ -249,6 +252,8 @@ class MeshScene:
             positions: (V, 3) float; faces: (F, 3) int; colors: (V, 3) in [0, 1] or None.
             requires_grad: enable gradients on positions and colours (also makes Mitsuba
                 prepare the silhouette data structures).
+            table: the edge table of ``faces`` when the caller has it (saves building
+                the silhouette edges' table after a topology change).
         """
         import drjit as dr
 
@@ -282,7 +287,7 @@ class MeshScene:
         self.vertex_capacity, self.face_capacity = vcap, fcap
         self.requires_grad = requires_grad
         if requires_grad:
-            self._update_edges(faces)
+            self._update_edges(faces, table)
 
     def _detach_normals(self, requires_grad: bool) -> None:
         """Let the mesh render with a detached copy of its vertex normals, an AD leaf.
@@ -330,7 +335,7 @@ class MeshScene:
         extra = [] if self._normals is None else [self._normals[1]]
         return [self.positions_var, self.colors_var, *extra]
 
-    def _update_edges(self, faces: np.ndarray) -> None:
+    def _update_edges(self, faces: np.ndarray, table: EdgeTable | None = None) -> None:
         """Rebuild the silhouette edge table when the topology or the capacities change.
 
         Padding edges are zero-length edges on the sink vertex (never silhouettes).
@@ -340,7 +345,7 @@ class MeshScene:
         if self._edge_key is not None and self._edge_key[0] == key:
             if np.array_equal(self._edge_key[1], faces):
                 return
-        rows = silhouette_edge_table(faces)
+        rows = silhouette_edge_table(faces, table)
         ecap = choose_capacity(rows.shape[1], self.edge_capacity or None, self.growth)
         table = np.empty((5, ecap), np.uint32)
         table[:4] = self.vertex_capacity - 1
