@@ -222,7 +222,7 @@ class RenderConfig:
             Allowed: >= 0 (0 = off).
         silhouette_sampling: "stratified" (samples spread evenly along the silhouette;
             lower variance at the same cost) or "independent".
-        background: RGB returned where no surface is hit.
+        background: RGB returned where no surface is hit. Allowed: >= 0.
         capacity_growth: vertex/face buffers are padded to the next power of this factor so
             that size changes do not recompile kernels; 1.0 disables padding (exact sizes).
             Allowed: >= 1.
@@ -240,6 +240,7 @@ class RenderConfig:
     RANGES: ClassVar[dict[str, str]] = {
         "spp": ">= 1",
         "spp_silhouette": ">= 0 (0 = off)",
+        "background": ">= 0",
         "capacity_growth": ">= 1",
     }
 

@@ -92,6 +92,11 @@ def test_each_range_rule_is_stated_in_its_docstring(cls):
         assert f"Allowed: {rule}." in entry, f"{cls.__name__}.{name}: {entry[-80:]}"
         assert config.in_range(getattr(cls(), name)[0] if isinstance(getattr(cls(), name), tuple)
                                else getattr(cls(), name), rule)  # fmt: skip
+    for f in dataclasses.fields(cls):  # every numeric field has its rule
+        value = getattr(cls(), f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+        assert not numeric or f.name in cls.RANGES, f"{cls.__name__}.{f.name} has no rule"
 
 
 def test_range_rules():
