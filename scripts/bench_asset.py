@@ -20,13 +20,17 @@ capture's background (masked PSNR/SSIM inside the masks):
 - ``vc_<N>``: decimated to N faces (quadric error, pymeshlab), colours of the nearest dense
   surface point (b);
 - ``tex_<N>``: the same mesh with a UV atlas and a ``--texture``² texture baked from the
-  training photos (c);
+  dense mesh's colours (export-asset's default ``--bake mesh``) (c);
+- ``tex_photos_<N>``: the same atlas baked from the training photos projected onto the light
+  mesh (``--bake photos``) (c, the other source; ``--no-photos`` skips it);
 - ``ft_<N>``: that texture fine-tuned by differentiable rendering, ``--finetune`` steps (d).
 
 Also per row: vertices, faces, the size of its GLB file (vertex colours for a and b, the
-textured asset for c and d) and the seconds spent making it. Top-level keys (from the DTU
+textured asset for c and d) and the seconds spent making it. ``OUT/<scene>/views.png``
+shows one held-out view: photo | dense | textured at the smallest face budget. Top-level keys (from the DTU
 scene when it ran, else the generated one; ``headline_scene`` says which):
-``asset_psnr_gap_20k_db`` = PSNR(a) - max(PSNR(c), PSNR(d)) at 20k faces (target <= 0.1 dB),
+``asset_psnr_gap_20k_db`` = PSNR(a) - max(PSNR(c), PSNR(d)) at 20k faces (target <= 0.1 dB;
+both sources of c count),
 ``asset_ssim_gap_20k`` likewise for SSIM (target <= 0.01).
 
 Usage::
@@ -50,11 +54,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from mitremesh.asset import AssetConfig, FinetuneConfig, asset_metrics, finetune_asset, make_asset
 from mitremesh.atomic import write_json_atomic
 from mitremesh.io.meshes import load_mesh, save_mesh
 from mitremesh.io.textured import save_textured
-from mitremesh.optimize.report import render_metrics
+from mitremesh.optimize.report import before_after_png, render_metrics
 from mitremesh.pipeline import load_capture
 from mitremesh.render.renderer import MeshRenderer
 
@@ -111,49 +117,82 @@ def _glb_size(path: Path, mesh) -> int:
     return path.stat().st_size
 
 
+def _row(metrics: dict, mesh, path: Path, seconds: float, **extra) -> dict:
+    """One table row: metrics, counts, the GLB size of ``mesh`` written to ``path``."""
+    return {**_metrics(metrics), "vertices": mesh.V, "faces": mesh.F,
+            "glb_bytes": _glb_size(path, mesh), "seconds": seconds, **extra}  # fmt: skip
+
+
+def _face_rows(dense, capture, renderer, n: int, args, out: Path, rows: dict, shots: dict):
+    """Rows vc_n, tex_n, ft_n (and dense, the first time) into ``rows``; the first held-out
+    view's renders into ``shots``."""
+    t0 = time.perf_counter()
+    res = make_asset(dense, capture, AssetConfig(faces=n, texture=args.texture))
+    made = time.perf_counter() - t0
+    ids, bg, v = capture.test_ids, res.background, capture.test_ids[0]
+    if "dense" not in rows:  # over the same background as the assets
+        m, r = render_metrics(renderer, capture, dense, ids, background=bg)
+        rows["dense"], shots["dense"] = _row(m, dense, out / "dense.glb", 0.0), r[v]
+        shots["photo"] = bg.photo(capture.views[v])
+    m, r = render_metrics(renderer, capture, res.light, ids, background=bg)
+    sec = res.report["seconds"]
+    rows[f"vc_{n}"] = _row(m, res.light, out / f"vc_{n}.glb", sec["decimate"])
+    shots[f"vc_{n}"] = r[v]
+    m, r = asset_metrics(res, capture)
+    split = dict(sec)
+    rows[f"tex_{n}"] = _row(m, res.asset, out / f"tex_{n}.glb", made, seconds_split=split)
+    shots[f"tex_{n}"] = r[v]
+    if args.photos:
+        t0 = time.perf_counter()
+        cfg = AssetConfig(faces=n, texture=args.texture, bake="photos")
+        photo = make_asset(dense, capture, cfg)
+        m, _ = asset_metrics(photo, capture)
+        path, sec = out / f"tex_photos_{n}.glb", time.perf_counter() - t0
+        rows[f"tex_photos_{n}"] = _row(
+            m, photo.asset, path, sec, seconds_split=photo.report["seconds"]
+        )
+    if args.finetune > 0:
+        tune = finetune_asset(res, capture, FinetuneConfig(steps=args.finetune))
+        m, r = asset_metrics(res, capture)
+        extra = {"finetune_steps": tune.steps, "loss_first": tune.losses[0],
+                 "loss_last": tune.losses[-1]}  # fmt: skip
+        rows[f"ft_{n}"] = _row(m, res.asset, out / f"ft_{n}.glb", made + tune.seconds, **extra)
+        shots[f"ft_{n}"] = r[v]
+
+
+def _picture(path: Path, shots: dict, rows: dict, n: int, mask) -> None:
+    """photo | dense | textured (fine-tuned when run) of one held-out view, cropped to
+    the object."""
+    best = f"ft_{n}" if f"ft_{n}" in shots else f"tex_{n}"
+    ys, xs = np.nonzero(mask)
+    pad = 8
+    box = (
+        slice(max(ys.min() - pad, 0), ys.max() + pad),
+        slice(max(xs.min() - pad, 0), xs.max() + pad),
+    )
+    labels = ("photo (held out)", f"dense {rows['dense']['faces'] // 1000}k faces",
+              f"textured {n // 1000}k faces")  # fmt: skip
+    before_after_png(path, [shots["photo"][box]], [shots["dense"][box]], [shots[best][box]], labels)
+
+
 def bench_scene(capture_dir: Path, refined: Path, downscale: float, args, out: Path) -> dict:
-    """Rows a-d of one scene (see the module doc)."""
+    """Rows a-d of one scene (see the module doc) and ``out/views.png``."""
     capture = load_capture(capture_dir, downscale=downscale)
     dense = load_mesh(refined).with_attrs(["color"])
-    rows = {}
+    rows, shots = {}, {}
     renderer = MeshRenderer(capture.cameras)
     for n in args.faces:
-        cfg = AssetConfig(faces=n, texture=args.texture)
-        t0 = time.perf_counter()
-        res = make_asset(dense, capture, cfg)
-        made = time.perf_counter() - t0
-        if not rows:  # the dense row, over the same background
-            m, _ = render_metrics(
-                renderer, capture, dense, capture.test_ids, background=res.background
-            )
-            size = _glb_size(out / "dense.glb", dense)
-            rows["dense"] = {**_metrics(m), "vertices": dense.V, "faces": dense.F,
-                             "glb_bytes": size, "seconds": 0.0}  # fmt: skip
-        m, _ = render_metrics(
-            renderer, capture, res.light, capture.test_ids, background=res.background
-        )
-        size = _glb_size(out / f"vc_{n}.glb", res.light)
-        sec = res.report["seconds"]
-        rows[f"vc_{n}"] = {**_metrics(m), "vertices": res.light.V, "faces": res.light.F,
-                           "glb_bytes": size, "seconds": sec["decimate"]}  # fmt: skip
-        base = {"vertices": res.asset.V, "faces": res.asset.F, "texture": args.texture}
-        size = _glb_size(out / f"tex_{n}.glb", res.asset)
-        rows[f"tex_{n}"] = {**_metrics(asset_metrics(res, capture)), **base, "glb_bytes": size,
-                            "seconds": made, "seconds_split": dict(sec)}  # fmt: skip
-        if args.finetune > 0:
-            tune = finetune_asset(res, capture, FinetuneConfig(steps=args.finetune))
-            size = _glb_size(out / f"ft_{n}.glb", res.asset)
-            rows[f"ft_{n}"] = {**_metrics(asset_metrics(res, capture)), **base,
-                               "glb_bytes": size, "seconds": made + tune.seconds,
-                               "finetune_steps": tune.steps,
-                               "loss_first": tune.losses[0], "loss_last": tune.losses[-1]}  # fmt: skip
+        _face_rows(dense, capture, renderer, n, args, out, rows, shots)
         print_rows(rows)
+    mask = capture.views[capture.test_ids[0]].mask
+    if mask is not None:
+        _picture(out / "views.png", shots, rows, min(args.faces), mask)
     return rows
 
 
 def gaps(rows: dict, n: int) -> dict:
     """PSNR/SSIM gap of the best textured row at ``n`` faces to the dense row."""
-    best = [rows[k] for k in (f"tex_{n}", f"ft_{n}") if k in rows]
+    best = [rows[k] for k in (f"tex_{n}", f"tex_photos_{n}", f"ft_{n}") if k in rows]
     if "dense" not in rows or not best:
         return {}
     return {
@@ -165,10 +204,10 @@ def gaps(rows: dict, n: int) -> dict:
 
 
 def print_rows(rows: dict) -> None:
-    head = f"{'row':<10} {'PSNRm':>7} {'SSIMm':>7} {'verts':>8} {'faces':>8} {'GLB MB':>7} {'s':>7}"
+    head = f"{'row':<16} {'PSNRm':>7} {'SSIMm':>7} {'verts':>8} {'faces':>8} {'GLB MB':>7} {'s':>7}"
     print(head)
     for name, r in rows.items():
-        print(f"{name:<10} {r['psnr_masked']:7.3f} {r['ssim_masked']:7.4f} {r['vertices']:8d} "
+        print(f"{name:<16} {r['psnr_masked']:7.3f} {r['ssim_masked']:7.4f} {r['vertices']:8d} "
               f"{r['faces']:8d} {r['glb_bytes'] / 1e6:7.2f} {r['seconds']:7.1f}")  # fmt: skip
     sys.stdout.flush()
 
@@ -181,6 +220,8 @@ def parse_args(argv=None):
     p.add_argument("--faces", default="50000,20000", help="face budgets (comma list)")
     p.add_argument("--texture", type=int, default=2048)
     p.add_argument("--finetune", type=int, default=200, help="fine-tuning steps (0 = row d off)")
+    p.add_argument("--no-photos", dest="photos", action="store_false",
+                   help="skip the tex_photos rows (--bake photos)")  # fmt: skip
     p.add_argument("--downscale", type=float, default=4.0, help="DTU photo downscale")
     p.add_argument("--dtu-iterations", type=int, default=300)
     p.add_argument("--generated-iterations", type=int, default=200)

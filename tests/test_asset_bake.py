@@ -82,10 +82,10 @@ def band(tmp_path_factory):
 @pytest.mark.slow
 def test_bake_then_render_reproduces_the_procedural_texture(mi, band):
     capture, gt = band
-    res = make_asset(gt, capture, AssetConfig(faces=4000, texture=256))
+    res = make_asset(gt, capture, AssetConfig(faces=4000, texture=256, bake="photos"))
     assert res.light.F <= 4000
     assert res.report["asset"]["texels_unseen"] < 0.01 * res.report["asset"]["texels"]
-    tex = asset_metrics(res, capture)
+    tex, _ = asset_metrics(res, capture)
     vc, _ = render_metrics(
         MeshRenderer(capture.cameras),
         capture,
@@ -98,7 +98,7 @@ def test_bake_then_render_reproduces_the_procedural_texture(mi, band):
     # fine-tuning lowers the training loss and keeps the held-out PSNR
     rep = finetune_texture(res.renderer, capture, res.background, FinetuneConfig(steps=15))
     assert np.mean(rep.losses[-5:]) < np.mean(rep.losses[:5])
-    assert asset_metrics(res, capture)["psnr_masked"] >= tex["psnr_masked"] - 0.1
+    assert asset_metrics(res, capture)[0]["psnr_masked"] >= tex["psnr_masked"] - 0.1
 
 
 @pytest.mark.slow

@@ -46,6 +46,15 @@ class AssetConfig:
 
     Attributes:
         faces: face budget of the decimated mesh.
+        bake: where the texels' colours come from: ``mesh`` (the dense mesh's colours at
+            the nearest surface point along the normal) or ``photos`` (the training photos
+            projected onto the light mesh, :func:`mitremesh.asset.bake.photo_texel_colors`;
+            needs a capture). ``mesh`` is the default because it measured better: on DTU
+            scan 65 at ``--downscale`` 4 (dense 160k faces, 23.55 dB held-out masked PSNR),
+            20k faces with a 1024² texture gave 23.49 dB from the mesh and 21.56 dB from the
+            photos (20.46 dB with cos⁴ view weights): a refined mesh's colours are fitted by
+            the same renderer to all photos at once, while projecting each photo onto a
+            surface that is slightly off smears its misregistration into the texels.
         texture: texture side in texels.
         padding: gutter between atlas charts in texels.
         background: behind the object in the photos (``RefineConfig.background``).
@@ -56,6 +65,7 @@ class AssetConfig:
     """
 
     faces: int = 20_000
+    bake: str = "mesh"
     texture: int = 2048
     padding: int = 4
     background: str = "auto"
@@ -99,7 +109,8 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
     Args:
         dense: the refined mesh with a ``color`` column (the source of the texture without
             a capture, and of texels no photo sees).
-        capture: a Capture to bake from (its training views), or None.
+        capture: a Capture (its training views: the background, ``bake="photos"`` and
+            fine-tuning use them), or None.
         cfg: settings (default :class:`AssetConfig`).
     """
     cfg = cfg or AssetConfig()
@@ -107,8 +118,11 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
         require_extra(module, "export-asset")
     if "color" not in dense.attrs:
         raise InputError("export-asset: the mesh has no vertex colours (a refined mesh has)")
-    if cfg.finetune.steps > 0 and capture is None:
-        raise InputError("export-asset: fine-tuning needs the photos (give a capture)")
+    if cfg.bake not in ("mesh", "photos"):
+        raise InputError(f"bake: expected 'mesh' or 'photos', got {cfg.bake!r}")
+    if capture is None and (cfg.finetune.steps > 0 or cfg.bake == "photos"):
+        what = "fine-tuning" if cfg.finetune.steps > 0 else "baking from photos"
+        raise InputError(f"export-asset: {what} needs the photos (give a capture)")
     seconds, t = {}, time.perf_counter()
     light, fixes = decimate(dense, cfg.faces)
     nrm = vertex_normals(light.positions, light.faces)
@@ -121,7 +135,7 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
         space = capture.meta.get("color_space", "srgb")
         probe = MeshRenderer(capture.cameras)
         background = capture_background(capture, cfg.background, probe, light, capture.train_ids)
-        views = _photo_views(capture, background)
+        views = _photo_views(capture, background) if cfg.bake == "photos" else None
     texture, covered, bake = bake_texture(light, atlas, views, dense)
     seconds["bake"], t = time.perf_counter() - t, time.perf_counter()
     asset = TexturedMesh(
@@ -136,7 +150,7 @@ def make_asset(dense: Mesh, capture=None, cfg: AssetConfig | None = None) -> Ass
         "light": {"vertices": light.V, "faces": light.F, "repairs": fixes},
         "asset": {"vertices": asset.V, "charts": atlas.charts, **bake},
         "color_space": space,
-        "source": "photos" if capture is not None else "vertex colours",
+        "source": "photos" if views is not None else "vertex colours",
         "config": asdict(cfg),
         "seconds": seconds,
     }
@@ -165,10 +179,14 @@ def finetune_asset(result: AssetResult, capture, cfg: FinetuneConfig) -> Finetun
     return tune
 
 
-def asset_metrics(result: AssetResult, capture, view_ids=None, spp: int | None = None) -> dict:
+def asset_metrics(result: AssetResult, capture, view_ids=None, spp: int | None = None):
     """Mean PSNR/SSIM (masked too) of the asset's renders against ``view_ids`` (default
     the held-out views), as :func:`mitremesh.optimize.report.render_metrics` measures a
-    vertex-coloured mesh."""
+    vertex-coloured mesh (same integrator, seeds and background).
+
+    Returns:
+        (metrics, renders): as :func:`~mitremesh.optimize.report.render_metrics`.
+    """
     if result.renderer is None:
         raise ValueError("asset_metrics: the asset was made without a capture")
     ids = capture.test_ids if view_ids is None else view_ids
@@ -177,8 +195,7 @@ def asset_metrics(result: AssetResult, capture, view_ids=None, spp: int | None =
     def render(i: int) -> dict:
         return r.render(i, spp=spp, seed=20_000 + i)
 
-    metrics, _ = photo_metrics(render, capture, ids, result.background)
-    return metrics
+    return photo_metrics(render, capture, ids, result.background)
 
 
 def export_asset(
@@ -226,7 +243,7 @@ def export_asset(
         capture = load_capture(capture, downscale=downscale)
     result = make_asset(mesh, capture, cfg)
     if evaluate and capture is not None and capture.test_ids:
-        m = asset_metrics(result, capture)
+        m, _ = asset_metrics(result, capture)
         result.report["held_out"] = {k: v for k, v in m.items() if k != "per_view"}
     out.mkdir(parents=True, exist_ok=True)
     result.files = save_textured(out / f"{ASSET_STEM}{suffix}", result.asset)

@@ -8,9 +8,10 @@ Examples::
         --finetune 200 --out asset/
 
 Decimates to ``--faces`` (quadric error, boundaries kept, manifold result), cuts a UV atlas
-(xatlas), bakes a ``--texture``² texture from the capture's training photos (or from the
-mesh's vertex colours without ``--capture``) and optionally fine-tunes the texels by
-differentiable rendering (``--finetune STEPS``). Writes ``OUT/asset.glb`` (or
+(xatlas), bakes a ``--texture``² texture from the mesh's vertex colours (``--bake mesh``,
+the default) or from the capture's photos projected onto the light mesh (``--bake photos``)
+and optionally fine-tunes the texels against the photos by differentiable rendering
+(``--finetune STEPS``). Writes ``OUT/asset.glb`` (or
 ``asset.obj``/``.mtl``/``.png``) and ``OUT/asset.json``; with a capture, the held-out
 PSNR/SSIM of the asset are printed and stored there too.
 """
@@ -39,6 +40,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--faces", type=int, default=d.faces, help=f"face budget ({d.faces})")
     p.add_argument(
         "--texture", type=int, default=d.texture, help=f"texture side in texels ({d.texture})"
+    )
+    p.add_argument(
+        "--bake",
+        choices=["mesh", "photos"],
+        default=d.bake,
+        help="texel colours from the mesh's vertex colours (default; measured better on DTU) "
+        "or from the capture's photos projected onto the light mesh (needs --capture)",
     )
     p.add_argument(
         "--padding", type=int, default=d.padding, help=f"texels between charts ({d.padding})"
@@ -79,6 +87,8 @@ def _check(args) -> None:
         raise InputError(f"--finetune {args.finetune}: expected a step count >= 0")
     if args.finetune > 0 and args.capture is None:
         raise InputError("--finetune needs --capture (the photos to fit the texture to)")
+    if args.bake == "photos" and args.capture is None:
+        raise InputError("--bake photos needs --capture")
     if not args.finetune_lr > 0:
         raise InputError(f"--finetune-lr {args.finetune_lr}: expected > 0")
     parse_background(args.background)
@@ -91,7 +101,10 @@ def run(args) -> int:
 
     _check(args)
     cfg = AssetConfig(
-        padding=args.padding, background=args.background, color_space=args.color_space
+        bake=args.bake,
+        padding=args.padding,
+        background=args.background,
+        color_space=args.color_space,
     )
     cfg.finetune.lr = args.finetune_lr
     inputs = [args.mesh, args.capture]
