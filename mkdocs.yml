@@ -75,6 +75,8 @@ validation:
   unrecognized_links: warn
   anchors: warn
 
+# Guide pages missing here are appended to "User guide" by the hook; list them here to
+# place them.
 nav:
   - Home: index.md
   - Getting started: getting-started.md
@@ -87,6 +89,7 @@ nav:
       - Scene XML both ways: guide/scene-xml.md
       - Evaluation and reports: guide/evaluation.md
       - Batch runs and Ray: guide/batch.md
+      - Faults and damaged inputs: guide/faults.md
   - Reference:
       - Command line: reference/cli.md
       - Configuration: reference/config.md
