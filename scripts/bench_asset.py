@@ -26,7 +26,8 @@ capture's background (masked PSNR/SSIM inside the masks):
 - ``ft_<N>``: that texture fine-tuned by differentiable rendering, ``--finetune`` steps (d).
 
 Also per row: vertices, faces, the size of its GLB file (vertex colours for a and b, the
-textured asset for c and d) and the seconds spent making it. ``OUT/<scene>/views.png``
+textured asset for c and d), the Khronos glTF validator's counts for the textured GLBs
+(when node and the npm package are installed) and the seconds spent making it. ``OUT/<scene>/views.png``
 shows one held-out view: photo | dense | textured at the smallest face budget. Top-level keys (from the DTU
 scene when it ran, else the generated one; ``headline_scene`` says which):
 ``asset_psnr_gap_20k_db`` = PSNR(a) - max(PSNR(c), PSNR(d)) at 20k faces (target <= 0.1 dB;
@@ -59,7 +60,7 @@ import numpy as np
 from mitremesh.asset import AssetConfig, FinetuneConfig, asset_metrics, finetune_asset, make_asset
 from mitremesh.atomic import write_json_atomic
 from mitremesh.io.meshes import load_mesh, save_mesh
-from mitremesh.io.textured import save_textured
+from mitremesh.io.textured import save_textured, validate_glb
 from mitremesh.optimize.report import before_after_png, render_metrics
 from mitremesh.pipeline import load_capture
 from mitremesh.render.renderer import MeshRenderer
@@ -118,9 +119,17 @@ def _glb_size(path: Path, mesh) -> int:
 
 
 def _row(metrics: dict, mesh, path: Path, seconds: float, **extra) -> dict:
-    """One table row: metrics, counts, the GLB size of ``mesh`` written to ``path``."""
-    return {**_metrics(metrics), "vertices": mesh.V, "faces": mesh.F,
-            "glb_bytes": _glb_size(path, mesh), "seconds": seconds, **extra}  # fmt: skip
+    """One table row: metrics, counts, the GLB size of ``mesh`` written to ``path`` and,
+    for a textured mesh, the Khronos validator's error and warning counts."""
+    row = {**_metrics(metrics), "vertices": mesh.V, "faces": mesh.F,
+           "glb_bytes": _glb_size(path, mesh), "seconds": seconds, **extra}  # fmt: skip
+    if not hasattr(mesh, "attrs"):
+        issues = validate_glb(path)
+        row["gltf_validator"] = (
+            issues if isinstance(issues, str)
+            else {k: issues[k] for k in ("numErrors", "numWarnings", "numInfos", "numHints")}
+        )  # fmt: skip
+    return row
 
 
 def _face_rows(dense, capture, renderer, n: int, args, out: Path, rows: dict, shots: dict):

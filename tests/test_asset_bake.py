@@ -120,3 +120,20 @@ def test_bake_from_vertex_colours_matches_the_dense_render(mi, band):
         # measured 28.9 / 28.2 dB (texture) and 24.0 / 23.6 dB (vertex colours)
         assert psnr(a["rgb"], b["rgb"], both) > 27.0
         assert psnr(a["rgb"], b["rgb"], both) > psnr(c["rgb"], b["rgb"], both) + 2.0
+
+
+def test_dense_colors_follow_a_linear_colour_field(mi):
+    """Colours of the nearest dense surface point along the normal (rays both ways)."""
+    import trimesh
+
+    from mitremesh.asset.bake import dense_colors
+    from mitremesh.mesh import Mesh
+
+    s = trimesh.creation.icosphere(5)
+    dense = Mesh(s.vertices, s.faces, {"color": 0.5 + 0.4 * s.vertices})
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(500, 3))
+    n = d / np.linalg.norm(d, axis=1, keepdims=True)
+    r = rng.uniform(0.97, 1.03, size=(500, 1))  # inside and outside the surface
+    got = dense_colors(dense, r * n, n)
+    np.testing.assert_allclose(got, 0.5 + 0.4 * n, atol=0.01)

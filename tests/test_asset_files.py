@@ -3,30 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from mitremesh.io import textured
 from mitremesh.io.textured import TexturedMesh, load_textured, save_textured
-
-ROOT = Path(__file__).resolve().parents[1]
-VENV = Path(os.environ.get("MITREMESH_VENV", ROOT / ".venv"))
-#: Where scripts/test.sh installs the Khronos validator (npm install --prefix "$VENV/node").
-VALIDATOR = Path(
-    os.environ.get("MITREMESH_GLTF_VALIDATOR", VENV / "node" / "node_modules" / "gltf-validator")
-)
-_VALIDATE_JS = """
-const [lib, file] = process.argv.slice(-2);  // node -e: argv is [node, ...args]
-const validator = require(lib);
-const data = new Uint8Array(require('fs').readFileSync(file));
-validator.validateBytes(data)
-  .then((r) => console.log(JSON.stringify(r.issues)))
-  .catch((e) => { console.error(String(e)); process.exit(1); });
-"""
 
 
 def _asset(color_space: str = "srgb") -> TexturedMesh:
@@ -106,23 +89,11 @@ def test_unknown_suffix_is_refused(tmp_path):
 
 
 def validate_glb(path: Path) -> dict:
-    """The Khronos glTF validator's ``issues`` for ``path`` (skips when it is missing)."""
-    node = shutil.which("node")
-    if node is None:
-        pytest.skip("node is not installed: the glTF validator test needs node")
-    if not (VALIDATOR / "package.json").is_file():
-        pytest.skip(
-            f"gltf-validator not found at {VALIDATOR}; scripts/test.sh installs it with "
-            f"npm install --prefix {VENV / 'node'} gltf-validator"
-        )
-    r = subprocess.run(
-        [node, "-e", _VALIDATE_JS, str(VALIDATOR), str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)
+    """The Khronos glTF validator's ``issues`` for ``path`` (skips when it cannot run)."""
+    issues = textured.validate_glb(path)
+    if isinstance(issues, str):
+        pytest.skip(f"glTF validator test skipped: {issues} (scripts/test.sh installs it)")
+    return issues
 
 
 def test_glb_passes_the_khronos_validator(tmp_path):

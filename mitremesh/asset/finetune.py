@@ -7,7 +7,9 @@ renders composited onto a constant colour or onto the per-pixel photo background
 photometric loss ``(1 - w)·L1 + w·(1 - SSIM)`` of :func:`mitremesh.optimize.losses.rgb_loss`
 inside the mask eroded by ``rgb_mask_erode``, or inside the rendered coverage without
 masks), back-propagates the image gradients to the texture and takes one ``mi.ad.Adam``
-step (updates masked to the texels that received a gradient), clamped to [0, 1].
+step (updates masked to the texels that received a gradient), clamped to [0, 1]. The
+result is the mean of the iterates of the last part of the run
+(``FinetuneConfig.average_from``), as in :mod:`mitremesh.relight.finetune`.
 """
 
 from __future__ import annotations
@@ -39,6 +41,11 @@ class FinetuneConfig:
         spp: samples per pixel of each render.
         ssim_weight: share of (1 - SSIM) in the loss, as ``LossConfig.ssim_weight``.
         rgb_mask_erode: mask erosion (pixels) of the loss, as ``LossConfig.rgb_mask_erode``.
+        average_from: fraction of the steps after which the iterates are averaged; the
+            result is their mean (1 = the last iterate). With a few samples per texel per
+            step the iterates are noisy: on DTU scan 65 (20k faces, 2048², lr 0.002) the
+            held-out masked PSNR of single iterates moved by 0.14 dB between steps 100 and
+            150, while the training loss kept falling.
         seed: view order and sample seeds.
     """
 
@@ -48,6 +55,7 @@ class FinetuneConfig:
     spp: int = 4
     ssim_weight: float = 0.2
     rgb_mask_erode: int = 1
+    average_from: float = 0.5
     seed: int = 0
 
 
@@ -107,6 +115,8 @@ def finetune_texture(
     opt[TEXTURE_KEY] = params[TEXTURE_KEY]
     params.update(opt)
     k = min(cfg.views_per_step, len(ids))
+    first_avg = min(int(cfg.average_from * cfg.steps), cfg.steps - 1)
+    mean, n_avg = None, 0
     for step in range(cfg.steps):
         picked = rng.choice(ids, size=k, replace=False)
         loss = 0.0
@@ -117,9 +127,14 @@ def finetune_texture(
         opt.step()
         opt[TEXTURE_KEY] = dr.clip(opt[TEXTURE_KEY], 0.0, 1.0)
         params.update(opt)
+        if step >= first_avg:
+            x = params[TEXTURE_KEY].numpy()  # sync
+            mean = x.astype(np.float64) if mean is None else mean + x
+            n_avg += 1
         report.losses.append(loss)
         report.steps += 1
         if step % 20 == 0 or step == cfg.steps - 1:
             log.info("texture fine-tuning step %d/%d: loss %.5f", step + 1, cfg.steps, loss)
+    renderer.set_texture((mean / n_avg).astype(np.float32))
     report.seconds = time.perf_counter() - t0
     return report

@@ -21,7 +21,11 @@ Conventions:
 from __future__ import annotations
 
 import io
+import json
 import os
+import shutil
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,3 +192,47 @@ def load_textured(path: str | os.PathLike, color_space: str = "srgb") -> Texture
     if color_space == "linear":
         tex = srgb_to_linear(tex).astype(np.float32)
     return TexturedMesh(tm.vertices, tm.faces, visual.uv, tex, color_space=color_space)
+
+
+#: The Khronos validator's node module: ``$MITREMESH_GLTF_VALIDATOR``, else where
+#: scripts/test.sh installs it (``npm install --prefix <venv>/node gltf-validator``).
+GLTF_VALIDATOR = Path(
+    os.environ.get(
+        "MITREMESH_GLTF_VALIDATOR", Path(sys.prefix) / "node" / "node_modules" / "gltf-validator"
+    )
+)
+_VALIDATE_JS = """
+const [lib, file] = process.argv.slice(-2);  // node -e: argv is [node, ...args]
+const validator = require(lib);
+const data = new Uint8Array(require('fs').readFileSync(file));
+validator.validateBytes(data)
+  .then((r) => console.log(JSON.stringify(r.issues)))
+  .catch((e) => { console.error(String(e)); process.exit(1); });
+"""
+
+
+def validate_glb(path: str | os.PathLike, validator: Path | None = None) -> dict | str:
+    """The Khronos glTF validator's ``issues`` of a GLB file (``numErrors``,
+    ``numWarnings``, ``messages``, ...), run under node.
+
+    Returns:
+        The issues dict, or a string saying why the validator could not run (no node, the
+        npm package ``gltf-validator`` not installed at :data:`GLTF_VALIDATOR`).
+
+    Raises:
+        RuntimeError: the validator ran and failed (e.g. an unreadable file).
+    """
+    validator = Path(validator or GLTF_VALIDATOR)
+    node = shutil.which("node")
+    if node is None:
+        return "node is not installed"
+    if not (validator / "package.json").is_file():
+        return (
+            f"gltf-validator is not installed at {validator} (npm install --prefix "
+            f"{validator.parent.parent} gltf-validator)"
+        )
+    cmd = [node, "-e", _VALIDATE_JS, str(validator), str(path)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        raise RuntimeError(f"{path}: glTF validator failed: {r.stderr.strip()}")
+    return json.loads(r.stdout)
