@@ -363,6 +363,9 @@ class LossConfig:
     }
 
     def __post_init__(self) -> None:
+        t = self.geo_trust_px
+        if isinstance(t, tuple) and len(t) != 2:
+            raise ConfigError(f"geo_trust_px: expected (depth, normal) >= 0, got {t}")
         check_ranges(self)
 
 
@@ -535,6 +538,15 @@ class RefineConfig:
             0.01852 (33.2k -> 24.5k), PSNR within 0.1 dB; at 256² the reference edge is
             2.6-3.2 px and texture seldom reaches 1 px (bumpy: 40k vertices and 0.00049 in
             the last round's run, 38.7k and 0.00049 with the bound). Allowed: >= 0.
+        vertex_budget: the vertex count the photos can support, per square pixel of the
+            initial mesh's surface as the training views see it (its area over the
+            squared pixel footprint, :func:`mitremesh.optimize.limits.vertex_budget`):
+            1 = about one vertex per photo pixel (edges of ~1.1 px). Splits stop at
+            min(this, ``remesh.max_vertices``); the first time the cap holds a split back
+            is logged, and stats.json records the cap and whether it was hit
+            (``vertex_budget``). A capture loaded with ``--downscale 2`` has a quarter of
+            the pixels and gets a quarter of the vertices. 0 = only ``max_vertices``.
+            Allowed: >= 0.
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
@@ -583,6 +595,7 @@ class RefineConfig:
     init_edge: float = 0.0
     min_edge_pixels: float = 2.0
     telc_min_pixels: float = 1.0
+    vertex_budget: float = 1.0
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
@@ -612,6 +625,7 @@ class RefineConfig:
         "init_edge": ">= 0",
         "min_edge_pixels": ">= 0",
         "telc_min_pixels": ">= 0",
+        "vertex_budget": ">= 0",
         "density_every": ">= 0 (0 = off)",
         "visibility_every": ">= 0 (0 = off)",
         "checkpoint_every": ">= 0 (0 = off)",
@@ -629,16 +643,19 @@ def preset(name: str) -> RefineConfig:
     """Named presets.
 
     - ``synthetic``: generated scenes and NeRF-synthetic captures on a CPU budget.
-    - ``dtu``/``dtc``: the paper's settings, 1000 iterations, edge limits DTU (1e-4, 1e-3)
-      and DTC (4e-4, 4e-3) in normalized units (object inside the unit sphere, i.e. a
-      bounding-box diagonal of about 2, so the fractions below are half the paper's
-      numbers), ε 0.5.
+    - ``dtu``/``dtc``: the paper's settings, 1000 iterations, ε 0.5, edge limits at the
+      knee of its Table 6, (4e-4, 4e-3) in normalized units (object inside the unit
+      sphere, i.e. a bounding-box diagonal of about 2, so the fractions below are half
+      the paper's numbers). On DTU scan 65 at full resolution the paper measured 159k
+      vertices and Chamfer 0.76 there, 609k and the same 0.76 at (2e-4, 2e-3), 46k and
+      0.82 at (8e-4, 8e-3); its main DTU setting (1e-4, 1e-3) lies past the knee. The
+      vertex count is further held to what the photos support (``vertex_budget``).
     - ``fast``: a short smoke-test run.
     """
     if name == "synthetic":
         return RefineConfig()
     if name == "dtu":
-        return RefineConfig(iterations=1000, edge_limits=(0.5e-4, 0.5e-3))
+        return RefineConfig(iterations=1000, edge_limits=(2e-4, 2e-3))
     if name == "dtc":
         return RefineConfig(iterations=1000, edge_limits=(2e-4, 2e-3))
     if name == "fast":

@@ -127,13 +127,32 @@ def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.sqrt((d * d).sum(axis=0))
 
 
+#: Non-zeros of a sparse matrix from which :func:`row_products` spreads its rows over
+#: threads (scipy's sparse products release the GIL; below this a thread costs more).
+THREADED_NNZ = 200_000
+_POOL: list = []  # the shared thread pool, made on first use
+
+
+def _pool():
+    if not _POOL:
+        import os
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8))))
+    return _POOL[0]
+
+
 def row_products(matrix: sp.spmatrix, x: np.ndarray) -> np.ndarray:
     """``matrix`` (M, N) applied to each row of ``x`` (k, N): a (k, M) array.
 
     One sparse product per contiguous row: faster than ``matrix @ x.T`` on a (N, k) array,
-    and the (k, N) layout keeps the caller's element-wise passes cheap too.
+    and the (k, N) layout keeps the caller's element-wise passes cheap too. For large
+    matrices the rows run on a shared thread pool (each row's product is the same
+    single-threaded scipy call, so the result does not depend on the threads).
     """
-    return np.stack([matrix @ row for row in x])
+    if matrix.nnz < THREADED_NNZ or len(x) < 2:
+        return np.stack([matrix @ row for row in x])
+    return np.stack(list(_pool().map(matrix.__matmul__, x)))
 
 
 def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:

@@ -45,12 +45,19 @@ Sections (each optional):
   (``scale_psnr_spread_of_repeats_db``) as the noise floor: a run is chaotic, float
   rounding parts trajectories like different seeds.
 
+- ``density`` and ``real`` (issue 29): the paper's mesh density per step on a generated
+  scene (``dense_overhead_ratio``, ``dense_time_ratio``, ``overhead_ratio_300k``) and the
+  real DTU scan 65 capture with the dtu preset (``real_minutes_400x300``,
+  ``real_minutes_800x600``, ``real_worst_psnr_gain_db``): see ``scripts/_bench_density.py``.
+
 Usage::
 
     python scripts/bench_refine.py --json out/bench_refine.json            # scenes + ablation
     python scripts/bench_refine.py --sections speed --json out/speed.json
     python scripts/bench_refine.py --sections good_init --json out/good_init.json
     python scripts/bench_refine.py --sections baseline --json out/baseline.json
+    python scripts/bench_refine.py --sections density --json out/density.json
+    python scripts/bench_refine.py --sections real --json out/real.json
     python scripts/bench_refine.py --quick                                  # < 5 minutes
 """
 
@@ -63,6 +70,7 @@ import sys
 import time
 from pathlib import Path
 
+import _bench_density
 import numpy as np
 
 from mitremesh import config
@@ -419,6 +427,7 @@ STEP_PHASES = (
     "backward",
     "optimizer",
     "remesh",
+    "visibility",
     "density",
     "checkpoint",
 )
@@ -759,7 +768,17 @@ def main(argv=None) -> int:
         "--sections",
         nargs="+",
         default=["scenes", "ablation"],
-        choices=["scenes", "ablation", "good_init", "background", "speed", "baseline", "limits"],
+        choices=[
+            "scenes",
+            "ablation",
+            "good_init",
+            "background",
+            "speed",
+            "baseline",
+            "limits",
+            "density",
+            "real",
+        ],
     )
     p.add_argument("--scenes", nargs="+", default=["band", "bumpy", "cup"])
     p.add_argument("--views", type=int, default=24)
@@ -787,6 +806,16 @@ def main(argv=None) -> int:
         default=4,
         help="runs per scale row, seeds 0..N-1 (their mean compared)",
     )
+    p.add_argument("--density-scene", default="band", help="density section: the scene")
+    p.add_argument("--density-iterations", type=int, default=1000, help="density: steps per run")
+    p.add_argument(
+        "--uncapped-steps", type=int, default=30, help="density: steps of the >= 300k row (0: skip)"
+    )
+    p.add_argument(
+        "--dtu", default="../shared/data/captures/dtu_scan65", help="real: the DTU scan 65 capture"
+    )
+    p.add_argument("--real-steps", type=int, default=1000, help="real: refine steps")
+    p.add_argument("--real-downscales", type=float, nargs="+", default=[4.0, 2.0])
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
     p.add_argument("--quick", action="store_true", help="small settings (< 5 minutes)")
@@ -798,6 +827,8 @@ def main(argv=None) -> int:
         args.speed_iterations, args.speed_faces, args.real_iterations = 30, 20_000, 5
         args.baseline_res, args.ls_lambdas, args.ls_lrs = 48, [10.0], [0.002, 0.005]
         args.scale_repeats = 1
+        args.density_iterations, args.uncapped_steps = 30, 0
+        args.real_steps, args.real_downscales = 20, [8.0]
     results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
     text = ""
     for sec in args.sections:
@@ -809,11 +840,18 @@ def main(argv=None) -> int:
             "speed": section_speed,
             "baseline": section_baseline,
             "limits": section_limits,
+            "density": lambda a, r: _bench_density.section_density(
+                a, r, scene, good_initial_mesh, evaluate, table
+            ),
+            "real": lambda a, r: _bench_density.section_real(a, r, table),
         }[sec]
         res, md = fn(args, args.root)
         results[sec] = res
         if sec == "baseline":  # its headline keys also at the top level
             results.update({k: v for k, v in res.items() if k.startswith(("worst_", "scale_"))})
+        if sec in ("density", "real"):
+            heads = ("dense_", "overhead_ratio_", "real_")
+            results.update({k: v for k, v in res.items() if k.startswith(heads)})
         text += md
     print(text)
     if args.json:

@@ -11,7 +11,7 @@ import pytest
 from mitremesh import config
 from mitremesh.io.camera import orbit_cameras
 from mitremesh.mesh import Mesh
-from mitremesh.optimize.refine import active_edge_limits, pixel_footprint
+from mitremesh.optimize.refine import active_edge_limits, pixel_footprint, vertex_budget
 
 
 def _cube() -> Mesh:
@@ -34,7 +34,7 @@ def test_pixel_floor_above_the_max_pins_at_the_max_and_warns(setup, caplog):
     mesh, cams, diag, foot = setup
     cfg = config.preset("dtu")  # the paper's DTU limits, far below 2 px on 64x64 views
     assert cfg.min_edge_pixels * foot > cfg.edge_limits[1] * diag
-    with caplog.at_level(logging.WARNING, logger="mitremesh.optimize.refine"):
+    with caplog.at_level(logging.WARNING, logger="mitremesh.optimize.limits"):
         lim = active_edge_limits(cfg, mesh, cams, diag)
     assert lim["hi"] == pytest.approx(cfg.edge_limits[1] * diag)
     assert lim["lo"] == lim["hi"] and lim["hi_source"] == "edge_limits"
@@ -74,6 +74,25 @@ def test_the_texture_bound_is_telc_min_pixels_pixels(setup):
         config.RefineConfig(telc_min_pixels=-1)
 
 
+def test_the_vertex_budget_follows_the_pixels(setup):
+    mesh, cams, _, foot = setup
+    cfg = config.RefineConfig(vertex_budget=2.0)
+    cfg.remesh.max_vertices = 0
+    small = vertex_budget(cfg, mesh, cams)
+    large = vertex_budget(cfg, mesh, orbit_cameras(6, radius=3.0, width=128, height=128))
+    assert small["surface_px"] == pytest.approx(6.0 / foot**2)  # the cube's area in px²
+    assert small["cap"] == int(np.ceil(2.0 * small["surface_px"]))
+    assert large["surface_px"] == pytest.approx(4 * small["surface_px"], rel=0.01)
+    assert small["source"] == "vertex_budget" and small["hit_step"] is None
+    cfg.remesh.max_vertices = 100  # the lower of the two caps holds
+    capped = vertex_budget(cfg, mesh, cams)
+    assert (capped["cap"], capped["source"]) == (100, "max_vertices")
+    cfg.vertex_budget, cfg.remesh.max_vertices = 0.0, 0
+    assert vertex_budget(cfg, mesh, cams)["cap"] == 0  # both off: no cap
+    cfg.vertex_budget = 1e-9  # never below the initial mesh's own count
+    assert vertex_budget(cfg, mesh, cams)["cap"] == mesh.V
+
+
 @pytest.mark.slow
 def test_vertex_count_follows_the_edge_limits(tmp_path, mi):
     """Table 6 analogue on a tiny generated scene: smaller limits, more vertices."""
@@ -92,7 +111,7 @@ def test_vertex_count_follows_the_edge_limits(tmp_path, mi):
         cfg = config.preset("fast")
         cfg.iterations, cfg.remesh_every, cfg.checkpoint_every = 20, 2, 0
         cfg.edge_limits, cfg.min_edge_pixels, cfg.init_edge = (lo, hi), 0.0, (lo * hi) ** 0.5
-        cfg.telc_min_pixels = 0.0  # no pixel bound at all: the limits alone act
+        cfg.telc_min_pixels = cfg.vertex_budget = 0.0  # no pixel bound: the limits alone act
         res = refine(cap, init, cfg, progress=False, renderer=renderer)
         lim = res.stats["edge_limits_active"]
         assert (lim["lo_frac"], lim["hi_frac"]) == pytest.approx((lo, hi))

@@ -497,3 +497,27 @@ def test_no_remeshing_during_the_final_decay_unless_asked(loaded, in_decay, step
     cfg.remesh_in_decay = in_decay
     res = refine(cap, init, cfg, progress=False, renderer=renderer)
     assert [r["step"] for r in res.stats["remesh"]] == steps
+
+
+def test_the_vertex_budget_holds_the_mesh_and_is_recorded(loaded, caplog):
+    """Splits stop at the vertex cap derived from the photos; the first hit is logged once
+    and stats.json says when it happened."""
+    import logging
+
+    from mitremesh.optimize.refine import refine, vertex_budget
+
+    cap, init, _, renderer = loaded
+    cfg = _small_cfg(12)
+    cfg.remesh_every, cfg.remesh_in_decay = 2, True
+    cfg.edge_limits, cfg.min_edge_pixels, cfg.telc_min_pixels = (0.002, 0.01), 0.0, 0.0
+    cams = [cap.views[i].camera for i in cap.train_ids]
+    surface = vertex_budget(cfg, init, cams)["surface_px"]
+    cfg.vertex_budget = 1.1 * init.V / surface  # room for 10 % more vertices
+    with caplog.at_level(logging.INFO, logger="mitremesh.optimize.refine"):
+        res = refine(cap, init, cfg, progress=False, renderer=renderer)
+    budget = res.stats["vertex_budget"]
+    assert budget["source"] == "vertex_budget"
+    assert budget["cap"] == pytest.approx(1.1 * init.V, abs=2)
+    assert max(v for _, v in res.stats["vertices"]) <= budget["cap"]
+    assert budget["hit_step"] is not None and budget["hit_step"] % 2 == 0
+    assert sum("reached its vertex cap" in r.message for r in caplog.records) == 1

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections import defaultdict
@@ -26,6 +27,7 @@ from ..remesh import remesh
 from ..render.renderer import MeshRenderer
 from .checkpoint import check_resume, load_checkpoint, run_identity, save_checkpoint
 from .interrupt import DeferInterrupt
+from .limits import active_edge_limits, pixel_footprint, vertex_budget  # noqa: F401
 from .losses import masked_l1, rgb_loss
 from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
@@ -193,6 +195,8 @@ class _Run:
     seen: np.ndarray | None = None  # (V,) training views that see each initial vertex
     coverage: dict = field(default_factory=dict)  # photo_colors.coverage of ``seen``
     edge_limits: dict = field(default_factory=dict)  # active_edge_limits(), for stats.json
+    budget: dict = field(default_factory=dict)  # limits.vertex_budget(), for stats.json
+    remesh_cfg: object = None  # cfg.remesh with max_vertices = the budget's cap
     identity: dict = field(default_factory=dict)  # checkpoint.run_identity of the inputs
 
     @property
@@ -239,6 +243,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         )
         diag = bbox_diagonal(initial.positions)
         limits = active_edge_limits(cfg, initial, [cams[i] for i in train_ids], diag)
+        budget = vertex_budget(cfg, initial, [cams[i] for i in train_ids])
         lo_lim, hi_lim = limits["lo"], limits["hi"]
         use_geo = cfg.loss.w_geo > 0
         pseudo = render_pseudo_gt(renderer, initial, train_ids, cfg.render.spp) if use_geo else {}
@@ -249,6 +254,8 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     ckpt_path = Path(out_dir) / CHECKPOINT if out_dir is not None else None
     fields = (cfg, capture, renderer, train_ids, initial, diag, lo_lim, hi_lim, dmaps)
     run = _Run(*fields, background=background, timer=timer, ckpt_path=ckpt_path, edge_limits=limits)
+    run.budget = budget
+    run.remesh_cfg = dataclasses.replace(cfg.remesh, max_vertices=budget["cap"])
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
     full = _Level(
         renderer,
@@ -357,6 +364,7 @@ def _start(run: _Run, resume: bool) -> None:
         run.stats = extra["stats"]
         run.call_index = int(extra["call_index"])
         run.timer.restore(extra.get("seconds", {}))
+        run.budget["hit_step"] = run.stats.get("vertex_budget", {}).get("hit_step")
         log.info("resuming from %s at step %d", run.ckpt_path, run.done)
     else:
         run.state = run.initial.copy()
@@ -370,6 +378,7 @@ def _start(run: _Run, resume: bool) -> None:
         run.stats = {"steps": [], "remesh": [], "vertices": [[0, run.state.V]]}
         if run.use_density:
             _update_density(run)
+    run.stats["vertex_budget"] = run.budget  # in every checkpoint (hit_step survives resume)
     run.opt = AdaptiveOptimizer(
         cfg.optim, step=run.done, total_steps=cfg.iterations, length_unit=run.diag
     )
@@ -544,9 +553,13 @@ def _remesh_phase(run: _Run) -> None:
     with run.timer("remesh"):
         run.opt.update_ref_len(run.state, run.lo_lim, run.hi_lim)
         run.state, report = remesh(
-            run.state, cfg.remesh, call_index=run.call_index, min_length=run.edge_limits["telc_min"]
+            run.state,
+            run.remesh_cfg,
+            call_index=run.call_index,
+            min_length=run.edge_limits["telc_min"],
         )
         run.call_index += 1
+    _note_budget(run, report)
     k, every = run.call_index, cfg.visibility_every
     seen_due = cfg.optim.extend_unseen and every > 0 and k % every == 0
     density_due = run.use_density and cfg.density_every > 0 and k % cfg.density_every == 0
@@ -562,6 +575,22 @@ def _remesh_phase(run: _Run) -> None:
     run.stats["vertices"].append([done, run.state.V])
     if density_due:
         _update_density(run, visible)
+
+
+def _note_budget(run: _Run, report) -> None:
+    """Log, once, the first remesh call whose splits the vertex cap held back."""
+    cap, budget = run.budget.get("cap", 0), run.budget
+    if not cap or budget.get("hit_step") is not None or report.vertices_after < cap:
+        return
+    budget["hit_step"] = run.done
+    log.info(
+        "step %d: the mesh reached its vertex cap of %d (%s); edges longer than their "
+        "target stay unsplit from now on (raise vertex_budget or remesh.max_vertices for a "
+        "finer mesh, at about proportional cost per step)",
+        run.done,
+        cap,
+        budget["source"],
+    )
 
 
 def _update_seen(run: _Run, visible: dict) -> None:
@@ -598,6 +627,7 @@ def _finish(run: _Run) -> RefineResult:
     stats["final_faces"] = state.F
     stats["coverage"] = run.coverage
     stats["edge_limits_active"] = run.edge_limits
+    stats["vertex_budget"] = run.budget
     dropped = [
         sum(lv.renderer.scene.nonfinite_rows[k] - lv.nonfinite_start[k] for lv in run.levels)
         for k in (0, 1)
@@ -618,67 +648,6 @@ def _finish(run: _Run) -> RefineResult:
     }
     _checkpoint(run)
     return RefineResult(mesh=state, initial=run.initial, stats=stats, background=run.background)
-
-
-def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> dict:
-    """The reference-edge-length bounds a run enforces, and which setting set each.
-
-    ``hi`` is always ``edge_limits[1]·diag``. The pixel floor ``min_edge_pixels`` × the
-    pixel footprint may lift ``lo`` above ``edge_limits[0]·diag`` but never above ``hi``:
-    a preset's maximum (the paper's DTU/DTC limits) holds on any camera. When the floor
-    exceeds ``hi`` the reference length is pinned at ``hi`` and a warning says so.
-
-    Args:
-        cfg: the run's settings (``edge_limits``, ``min_edge_pixels``).
-        initial: the initial mesh (its centre's depth sets the pixel footprint).
-        cams: the training cameras.
-        diag: the initial mesh's bounding-box diagonal (world units).
-
-    Returns:
-        JSON-ready dict: ``lo``/``hi`` (world units), ``lo_frac``/``hi_frac`` (fractions of
-        ``diag``), ``lo_source``/``hi_source`` (``"edge_limits"``, ``"min_edge_pixels"`` or
-        ``"edge_limits max (pixel floor above it)"``), ``telc_min``/``telc_min_frac`` (how
-        short texture may make an edge: ``telc_min_pixels`` pixels) and, with a floor,
-        ``pixel_floor`` (world) and ``pixel_floor_frac``.
-    """
-    lo, hi = (float(x) * diag for x in cfg.edge_limits)
-    out: dict = {"lo_source": "edge_limits", "hi_source": "edge_limits"}
-    footprint = pixel_footprint(initial, cams)
-    out.update(telc_min=cfg.telc_min_pixels * footprint)
-    out.update(telc_min_frac=out["telc_min"] / diag)
-    if cfg.min_edge_pixels > 0:
-        floor = cfg.min_edge_pixels * footprint
-        out.update(pixel_floor=floor, pixel_floor_frac=floor / diag)
-        if floor > hi:
-            log.warning(
-                "min_edge_pixels = %g (%.3g of the diagonal) exceeds edge_limits max %g: the "
-                "reference edge length is pinned at the max; lower min_edge_pixels or raise "
-                "edge_limits",
-                cfg.min_edge_pixels,
-                floor / diag,
-                cfg.edge_limits[1],
-            )
-            lo, out["lo_source"] = hi, "edge_limits max (pixel floor above it)"
-        elif floor > lo:
-            lo, out["lo_source"] = floor, "min_edge_pixels"
-    out.update(lo=lo, hi=hi, lo_frac=lo / diag, hi_frac=hi / diag)
-    log.info(
-        "edge limits: lo %.4g (%.3g of the diagonal, from %s), hi %.4g (%.3g, from %s)",
-        lo,
-        out["lo_frac"],
-        out["lo_source"],
-        hi,
-        out["hi_frac"],
-        out["hi_source"],
-    )
-    return out
-
-
-def pixel_footprint(mesh: Mesh, cams) -> float:
-    """Median over ``cams`` of the size of one pixel at the mesh centre's depth."""
-    c = mesh.positions.mean(axis=0, keepdims=True)
-    sizes = [float(cam.to_camera(c)[0, 2]) / cam.fx for cam in cams]
-    return float(np.median(np.abs(sizes)))
 
 
 def erode(mask, pixels: int):
