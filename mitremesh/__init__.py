@@ -55,8 +55,8 @@ _API = {
     "fit_materials": "mitremesh.relight:fit_materials",
     "estimate_materials": "mitremesh.relight:estimate_materials",
     "export_scene": "mitremesh.relight:export_scene",
-    "export_asset": "mitremesh.asset:export_asset",
-    "make_asset": "mitremesh.asset:make_asset",
+    "export_asset": "mitremesh.asset.export:export_asset",
+    "make_asset": "mitremesh.asset.export:make_asset",
     "Envmap": "mitremesh.relight:Envmap",
     # evaluation
     "evaluate": "mitremesh.evaluate.harness:evaluate_mesh",

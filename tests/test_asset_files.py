@@ -137,3 +137,37 @@ def test_export_asset_refuses_bad_options(tmp_path, capsys):
     assert "--texture 8" in capsys.readouterr().err
     assert main([*base, "--faces", "2"]) == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_does_not_load_the_asset_pipeline():
+    """Building the parser (every command does) imports the asset settings only: not the
+    pipeline, pymeshlab, xatlas or mitsuba, so a missing 'asset' extra breaks nothing else."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from mitremesh.cli import build_parser; build_parser(); "
+        "print(sorted(m for m in ('mitremesh.asset.export', 'pymeshlab', 'xatlas', 'mitsuba') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+@pytest.mark.parametrize("module", ["pymeshlab", "xatlas"])
+def test_export_asset_without_its_extra(tmp_path, monkeypatch, capsys, module):
+    """One line with the pip command, before anything is read or written; the other
+    commands still parse."""
+    import sys
+
+    from mitremesh.cli import build_parser, main
+
+    monkeypatch.setitem(sys.modules, module, None)  # as if not installed
+    build_parser().parse_args(["init", "--capture", "c", "--out", "o.ply"])
+    out = tmp_path / "o"
+    argv = ["export-asset", "--mesh", str(tmp_path / "none.ply"), "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"export-asset needs the optional package {module!r}" in err, err
+    assert "pip install 'mitremesh[asset]'" in err
+    assert not out.exists()

@@ -30,48 +30,15 @@ from ..optimize.report import capture_background, photo_metrics
 from ..render.renderer import MeshRenderer
 from .atlas import pad_texture, uv_atlas
 from .bake import bake_texture, dense_colors
+from .config import AssetConfig, FinetuneConfig
 from .decimate import decimate
-from .finetune import FinetuneConfig, FinetuneReport, finetune_texture
+from .finetune import FinetuneReport, finetune_texture
 from .render import TexturedRenderer
 
 log = logging.getLogger(__name__)
 
 #: File name stem of the asset inside the output folder.
 ASSET_STEM = "asset"
-
-
-@dataclass
-class AssetConfig:
-    """Settings of :func:`make_asset`.
-
-    Attributes:
-        faces: face budget of the decimated mesh.
-        bake: where the texels' colours come from: ``mesh`` (the dense mesh's colours at
-            the nearest surface point along the normal) or ``photos`` (the training photos
-            projected onto the light mesh, :func:`mitremesh.asset.bake.photo_texel_colors`;
-            needs a capture). ``mesh`` is the default because it measured better: on DTU
-            scan 65 at ``--downscale`` 4 (dense 160k faces, 23.55 dB held-out masked PSNR),
-            20k faces with a 1024² texture gave 23.49 dB from the mesh and 21.56 dB from the
-            photos (20.46 dB with cos⁴ view weights): a refined mesh's colours are fitted by
-            the same renderer to all photos at once, while projecting each photo onto a
-            surface that is slightly off smears its misregistration into the texels.
-        texture: texture side in texels.
-        padding: gutter between atlas charts in texels.
-        background: behind the object in the photos (``RefineConfig.background``).
-        spp: samples per pixel of evaluation renders.
-        color_space: what the mesh's colours hold, ``srgb`` or ``linear``, when no capture
-            is given (with one: the capture's, ``capture.meta["color_space"]``).
-        finetune: texture fine-tuning (``finetune.steps`` 0 = off).
-    """
-
-    faces: int = 20_000
-    bake: str = "mesh"
-    texture: int = 2048
-    padding: int = 4
-    background: str = "auto"
-    spp: int = 4
-    color_space: str = "srgb"
-    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
 
 
 @dataclass

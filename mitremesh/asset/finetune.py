@@ -23,40 +23,10 @@ import numpy as np
 from ..io.background import Background, composite
 from ..optimize.losses import rgb_loss
 from ..optimize.refine import erode
+from .config import FinetuneConfig
 from .render import TEXTURE_KEY, TexturedRenderer
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class FinetuneConfig:
-    """Settings of :func:`finetune_texture`.
-
-    Attributes:
-        steps: optimizer steps (0 = none).
-        lr: Adam learning rate (texel values are in [0, 1]); on a generated 128² scene
-            (3000 faces, 512² texture, 40-80 steps) 0.01 raised the loss, 0.003 and 0.001
-            gained 0.95 and 0.97 dB held-out masked PSNR.
-        views_per_step: training views rendered per step.
-        spp: samples per pixel of each render.
-        ssim_weight: share of (1 - SSIM) in the loss, as ``LossConfig.ssim_weight``.
-        rgb_mask_erode: mask erosion (pixels) of the loss, as ``LossConfig.rgb_mask_erode``.
-        average_from: fraction of the steps after which the iterates are averaged; the
-            result is their mean (1 = the last iterate). With a few samples per texel per
-            step the iterates are noisy: on DTU scan 65 (20k faces, 2048², lr 0.002) the
-            held-out masked PSNR of single iterates moved by 0.14 dB between steps 100 and
-            150, while the training loss kept falling.
-        seed: view order and sample seeds.
-    """
-
-    steps: int = 0
-    lr: float = 0.002
-    views_per_step: int = 4
-    spp: int = 4
-    ssim_weight: float = 0.2
-    rgb_mask_erode: int = 1
-    average_from: float = 0.5
-    seed: int = 0
 
 
 @dataclass

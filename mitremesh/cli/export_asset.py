@@ -27,7 +27,8 @@ HELP = "decimate a refined mesh, UV-unwrap it and bake a texture from the photos
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ..asset import AssetConfig, FinetuneConfig
+    # the settings only: the pipeline and its optional packages load in run()
+    from ..asset.config import AssetConfig, FinetuneConfig
 
     d, ft = AssetConfig(), FinetuneConfig()
     p.add_argument("--mesh", type=Path, required=True, help="refined vertex-coloured mesh")
@@ -95,11 +96,16 @@ def _check(args) -> None:
 
 
 def run(args) -> int:
-    from ..asset import AssetConfig, export_asset
+    from ..asset.config import AssetConfig
     from ..atomic import check_output_path
+    from ..extras import require_extra
     from ..lock import folder_lock
 
     _check(args)
+    for module in ("pymeshlab", "xatlas"):
+        require_extra(module, "export-asset")
+    from ..asset.export import export_asset
+
     cfg = AssetConfig(
         bake=args.bake,
         padding=args.padding,
