@@ -113,14 +113,18 @@ def uncapped_overhead(cap, init, steps: int) -> dict:
 def section_density(args, root, scene, good_initial_mesh, evaluate, table) -> tuple[dict, str]:
     cap, _, gt = scene(args.density_scene, root, 24, 256)
     init = good_initial_mesh(cap, gt, root / f"{args.density_scene}_24v_256px")
+    runs = [(f"dense (dtc preset, vertex_budget {b:g})", "dtc", b) for b in args.budgets]
+    runs.append(("pixel floor (default)", "synthetic", None))
     rows = []
-    for label, name in (("dense (dtc preset)", "dtc"), ("pixel floor (default)", "synthetic")):
+    for label, name, budget in runs:
         cfg = config.preset(name)
         cfg.iterations, cfg.checkpoint_every = args.density_iterations, 0
+        if budget is not None:
+            cfg.vertex_budget = budget
         row = dense_row(cap, init, gt, cfg, label, evaluate)
         row.pop("_refined")
         rows.append(row)
-    dense, floor = rows
+    dense, floor = rows[0], rows[-1]  # the first budget is the default's
     res = {
         "rows": rows,
         "scene": args.density_scene,
@@ -155,9 +159,9 @@ def real_row(path: Path, downscale: float, steps: int) -> dict:
     t0 = time.perf_counter()
     res = refine(cap, init, cfg, progress=False, renderer=renderer)
     seconds = time.perf_counter() - t0
-    m0 = render_metrics(renderer, cap, res.initial, cap.test_ids, background=res.background)
+    m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids, background=res.background)
     refined = res.mesh.with_attrs(["color"])
-    m1 = render_metrics(renderer, cap, refined, cap.test_ids, background=res.background)
+    m1, _ = render_metrics(renderer, cap, refined, cap.test_ids, background=res.background)
     cam = cap.views[0].camera
     row = {
         "resolution": f"{cam.width}x{cam.height}",

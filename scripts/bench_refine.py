@@ -809,6 +809,13 @@ def main(argv=None) -> int:
     p.add_argument("--density-scene", default="band", help="density section: the scene")
     p.add_argument("--density-iterations", type=int, default=1000, help="density: steps per run")
     p.add_argument(
+        "--budgets",
+        type=float,
+        nargs="+",
+        default=[config.RefineConfig().vertex_budget],
+        help="density: vertex_budget of the dense runs (the first gives the keys)",
+    )
+    p.add_argument(
         "--uncapped-steps", type=int, default=30, help="density: steps of the >= 300k row (0: skip)"
     )
     p.add_argument(

@@ -131,7 +131,9 @@ class AdaptiveOptimizer:
         t = self.step_count
         unit = self.length_unit
         m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
-        g = grad * unit + cfg.w_lap * nu * (lap @ mesh.positions) / unit  # unit-scene gradient
+        g = grad * unit  # unit-scene gradient
+        if cfg.w_lap > 0:
+            g += cfg.w_lap * nu * (lap @ mesh.positions) / unit
         g = self._finite(g, "positions")
         if smoother is not None and cfg.smooth_gradient:
             g = smoother.solve(g, tol=GRADIENT_TOL)
@@ -140,14 +142,14 @@ class AdaptiveOptimizer:
             # A component that has had no gradient yet (lim == 0) must not stay frozen.
             g = np.where(lim > 0, np.clip(g, -lim, lim), g)
         m1[:] = b1 * m1 + (1 - b1) * g
-        m2[:] = b2 * m2 + (1 - b2) * (g * g).sum(axis=1, keepdims=True)
+        m2[:] = b2 * m2 + (1 - b2) * np.einsum("ij,ij->i", g, g)[:, None]
         m1h = m1 / (1 - b1**t)
         m2h = m2 / (1 - b2**t)
         rms = np.sqrt(m2h)
         median_rms = float(np.median(rms))
         floor = cfg.step_floor * median_rms if cfg.step_floor > 0 else 0.0
         velocity = m1h / (rms + max(floor, 1e-8))
-        nu[:] = np.linalg.norm(velocity, axis=1, keepdims=True)
+        nu[:] = np.sqrt(np.einsum("ij,ij->i", velocity, velocity))[:, None]
         step = mesh.attrs["ref_len"] * velocity
         if smoother is not None:
             prev = mesh.attrs.get(STEP_PREV)

@@ -92,11 +92,13 @@ class LaplacianSmoother:
         if self.lam == 0:
             return b.copy()
         a, scale = self.scaled, self.scale
-        rhs = (np.ascontiguousarray(b.T) * scale).astype(a.dtype)  # (k, V), scaled
+        rhs = np.empty((b.shape[1], b.shape[0]), a.dtype)  # (k, V), scaled; one strided pass
+        np.multiply(b.T, scale, out=rhs, casting="same_kind")
         if x0 is None:
             y = rhs.copy()  # the scaled Jacobi start
         else:  # x = S y
-            y = (np.ascontiguousarray(np.asarray(x0, dtype=np.float64).T) / scale).astype(a.dtype)
+            y = np.empty_like(rhs)
+            np.divide(np.asarray(x0).T, scale, out=y, casting="same_kind")
 
         def dots(u, v):
             return np.einsum("ij,ij->i", u, v)[:, None]
@@ -121,7 +123,9 @@ class LaplacianSmoother:
             p += r
             rr = rr_new
         self.iterations = it
-        return np.ascontiguousarray((y * scale).T, dtype=np.float64)
+        out = np.empty((y.shape[1], y.shape[0]))  # (V, k) float64
+        np.multiply(y, scale, out=out.T)
+        return out
 
 
 class HarmonicExtension:
