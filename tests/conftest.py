@@ -1,7 +1,9 @@
-"""Shared fixtures: the Mitsuba backend, shared data paths (skipped when absent)."""
+"""Shared fixtures: the Mitsuba backend, shared data paths (skipped when absent), and one
+build per procedural object for all the scenes the suite generates."""
 
 from __future__ import annotations
 
+import copy
 import os
 from pathlib import Path
 
@@ -37,3 +39,28 @@ def shared_file(relpath: str) -> Path:
     if not p.exists():
         pytest.skip(f"shared asset {p} not present")
     return p
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _build_each_procedural_object_once():
+    """``make_scene`` builds the GT and the coarse initial mesh of its object each time
+    (marching cubes and a Chamfer-driven search for the initial mesh's error, ~5 s), though
+    they depend only on the object, ``gt_faces`` and the seed; a dozen test modules make
+    scenes of the same object at other view counts and sizes. ``build_object`` is
+    deterministic (``test_scenes.py`` checks that, calling it directly), so the scenes get
+    each object from one build, as deep copies. Only the name ``scenegen`` calls is patched.
+    """
+    from mitremesh import scenegen
+
+    build = scenegen.build_object
+    cache: dict = {}
+
+    def cached(name: str, gt_faces: int | None = None, seed: int = 0):
+        key = (name, gt_faces, seed)
+        if key not in cache:
+            cache[key] = build(name, gt_faces=gt_faces, seed=seed)
+        return copy.deepcopy(cache[key])
+
+    scenegen.build_object = cached
+    yield
+    scenegen.build_object = build

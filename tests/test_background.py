@@ -283,7 +283,8 @@ def test_refine_without_masks_improves_chamfer_and_psnr(white_band):
     res = refine(bare, init, _cfg(60), progress=False, renderer=renderer)
     assert "mask" not in res.stats["steps"][-1]
     assert res.background.color == pytest.approx((1, 1, 1), abs=0.02)
-    cd0, cd1 = chamfer(res.initial, gt)["mean"], chamfer(res.mesh, gt)["mean"]
+    # 30k samples: the estimate's spread (~0.6 %) is far inside the asserted 10 % gain
+    cd0, cd1 = (chamfer(m, gt, samples=30_000)["mean"] for m in (res.initial, res.mesh))
     ids = cap.test_ids
     m0, _ = render_metrics(renderer, cap, res.initial, ids, background=res.background)
     m1, _ = render_metrics(renderer, cap, res.mesh.with_attrs(["color"]), ids, 4, res.background)

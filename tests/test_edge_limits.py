@@ -84,6 +84,12 @@ def test_the_vertex_budget_follows_the_pixels(setup):
     assert small["cap"] == int(np.ceil(2.0 * small["surface_px"]))
     assert large["surface_px"] == pytest.approx(4 * small["surface_px"], rel=0.01)
     assert small["source"] == "vertex_budget" and small["hit_step"] is None
+    for s in (0.1, 10.0):  # world units x s: the same budget
+        scaled = Mesh(mesh.positions * s, mesh.faces)
+        cams_s = [c.in_units(s) for c in cams]
+        assert vertex_budget(cfg, scaled, cams_s)["surface_px"] == pytest.approx(
+            small["surface_px"]
+        )
     cfg.remesh.max_vertices = 100  # the lower of the two caps holds
     capped = vertex_budget(cfg, mesh, cams)
     assert (capped["cap"], capped["source"]) == (100, "max_vertices")

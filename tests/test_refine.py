@@ -157,7 +157,8 @@ def test_refinement_improves_chamfer_and_psnr(loaded):
     cap, init, gt, renderer = loaded
     cfg = _small_cfg(80)
     res = refine(cap, init, cfg, progress=False, renderer=renderer)
-    cd0, cd1 = chamfer(res.initial, gt)["mean"], chamfer(res.mesh, gt)["mean"]
+    # 30k samples: the estimate's spread (~0.6 %) is far inside the asserted 20 % gain
+    cd0, cd1 = (chamfer(m, gt, samples=30_000)["mean"] for m in (res.initial, res.mesh))
     m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids)
     m1, _ = render_metrics(renderer, cap, res.mesh.with_attrs(["color"]), cap.test_ids)
     print(
