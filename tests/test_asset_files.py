@@ -97,9 +97,13 @@ def validate_glb(path: Path) -> dict:
 
 
 def test_glb_passes_the_khronos_validator(tmp_path):
+    """No errors, warnings or hints (bufferView targets set, see _write_glb); the one info
+    is this fixture's 48×32 texture (not a power of two)."""
     save_textured(tmp_path / "a.glb", _asset())
     issues = validate_glb(tmp_path / "a.glb")
-    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+    counts = [issues[k] for k in ("numErrors", "numWarnings", "numHints")]
+    assert counts == [0, 0, 0], issues["messages"]
+    assert {m["code"] for m in issues["messages"]} <= {"IMAGE_NPOT_DIMENSIONS"}
 
 
 def test_export_asset_command(tmp_path, mi):

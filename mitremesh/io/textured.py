@@ -123,7 +123,35 @@ def _write_glb(path: Path, mesh: TexturedMesh) -> None:
     normals = mesh.normals is not None
     if normals:
         tm.vertex_normals = mesh.normals
-    write_bytes_atomic(path, tm.export(file_type="glb", include_normals=normals))
+    glb = tm.export(file_type="glb", include_normals=normals)
+    write_bytes_atomic(path, _with_buffer_view_targets(glb))
+
+
+#: glTF ``bufferView.target`` of vertex attributes and of indices
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+
+def _with_buffer_view_targets(glb: bytes) -> bytes:
+    """``glb`` with ``bufferView.target`` set on the vertex and index views (trimesh leaves
+    it out; the Khronos validator hints at each such view, and some loaders guess)."""
+    import struct
+
+    n_json, kind = struct.unpack_from("<II", glb, 12)
+    if glb[:4] != b"glTF" or kind != 0x4E4F534A:  # pragma: no cover - trimesh writes this
+        raise RuntimeError("GLB without a leading JSON chunk")
+    doc = json.loads(glb[20 : 20 + n_json])
+    views, accessors = doc.get("bufferViews", []), doc.get("accessors", [])
+    for mesh in doc.get("meshes", []):
+        for prim in mesh.get("primitives", []):
+            for a in prim.get("attributes", {}).values():
+                views[accessors[a]["bufferView"]]["target"] = _ARRAY_BUFFER
+            if "indices" in prim:
+                views[accessors[prim["indices"]]["bufferView"]]["target"] = _ELEMENT_ARRAY_BUFFER
+    text = json.dumps(doc, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)  # chunks are 4-byte aligned, JSON padded with spaces
+    rest = glb[20 + n_json :]
+    head = struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(text) + len(rest))
+    return head + struct.pack("<II", len(text), 0x4E4F534A) + text + rest
 
 
 def _write_obj(path: Path, mesh: TexturedMesh) -> None:
