@@ -389,3 +389,24 @@ def test_set_colors_updates_colours_without_geometry_change():
     assert r.gradients()[1].sum() > 0
     with pytest.raises(ValueError, match="colors"):
         r.set_colors(c[:-1])
+
+
+def test_own_vertex_normals_match_mitsubas():
+    """``mesh_vertex_normals`` (the graph ``_flush_normals`` differentiates) gives the
+    normals Mitsuba computed in the update, padding included, on a bumpy mesh."""
+    import drjit as dr
+
+    from mitremesh.render.scene import mesh_vertex_normals
+
+    v, f, c = sphere(3)
+    v = v * (1 + 0.1 * np.sin(7 * v[:, :1]) * np.cos(5 * v[:, 1:2]))
+    r = MeshRenderer([camera(RES)], RenderConfig(spp=1))
+    r.set_mesh(v, f, c, requires_grad=False)
+    sc = r.scene
+    theirs = sc.params[sc._k_normals].numpy().reshape(-1, 3)[: len(v)]
+    with dr.suspend_grad():
+        ours = mesh_vertex_normals(
+            sc.mi, sc.positions_var, sc.params[sc._k_faces], sc.vertex_capacity
+        )
+    ours = ours.numpy().reshape(-1, 3)[: len(v)]
+    np.testing.assert_allclose(ours, theirs, atol=2e-6)

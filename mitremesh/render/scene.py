@@ -157,6 +157,34 @@ def to_drjit(cls, array: np.ndarray, dtype) -> object:
     return cls(out)
 
 
+def mesh_vertex_normals(mi, positions, faces, n_vertices: int):
+    """Mitsuba's ``Mesh::recompute_vertex_normals`` (3.9, JIT variants) in Dr.Jit: angle-
+    weighted face normals (Thürmer and Wüthrich 1998), normalized, as a flat (3 V,) buffer.
+    On AD-tracked ``positions`` it carries the graph back to them (:meth:`MeshScene.
+    _flush_normals`); the values are those Mitsuba renders with (a test checks)."""
+    import drjit as dr
+
+    fi = [
+        dr.gather(mi.UInt32, faces, dr.arange(mi.UInt32, dr.width(faces) // 3) * 3 + k)
+        for k in range(3)
+    ]
+    v = [dr.gather(mi.Point3f, positions, f) for f in fi]
+    n = dr.normalize(dr.cross(v[1] - v[0], v[2] - v[0]))
+    normals = dr.zeros(mi.Vector3f, n_vertices)
+    for i in range(3):
+        d0 = dr.normalize(v[(i + 1) % 3] - v[i])
+        d1 = dr.normalize(v[(i + 2) % 3] - v[i])
+        nn = n * dr.safe_acos(dr.dot(d0, d1))
+        for j in range(3):
+            dr.scatter_reduce(dr.ReduceOp.Add, normals[j], nn[j], fi[i])
+    normals = dr.normalize(normals)
+    flat = dr.zeros(mi.Float, 3 * n_vertices)
+    ni = dr.arange(mi.UInt32, n_vertices) * 3
+    for j in range(3):
+        dr.scatter(flat, normals[j], ni + j)
+    return flat
+
+
 def check_mesh_arrays(
     positions: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -222,8 +250,8 @@ class MeshScene:
         self._k_faces = keys.shape_key(SHAPE_ID, keys.FACES)
         self._k_color = keys.attribute_key(SHAPE_ID, keys.VERTEX_COLOR)
         self._k_normals = keys.shape_key(SHAPE_ID, keys.VERTEX_NORMALS)
-        #: (Mitsuba's vertex normals of the last update, attached to the positions; the
-        #: detached AD leaf the mesh renders with), None without gradients (_detach_normals)
+        #: the AD leaf of vertex normals the mesh renders with, None without gradients
+        #: (_detach_normals)
         self._normals: tuple | None = None
 
     def _build(self, vertex_capacity: int, face_capacity: int) -> None:
@@ -278,10 +306,15 @@ class MeshScene:
             p[self._k_faces] = to_drjit(mi.UInt32, fac, np.uint32)
             self._faces = faces.copy()
         p[self._k_color] = to_drjit(mi.Float, col, np.float32)
+        # Gradients are enabled after the update: with them on, Mitsuba would also redo
+        # its indirect-silhouette edge distribution (and, on a topology change, its
+        # directed-edge table), which the MeshRenderer's own edge table makes unused, and
+        # record its normals' computation (redone in _flush_normals, once a step).
+        # Measured at 307k vertices: one 3F-wide kernel, ~0.15 s of each update.
+        p.update()
         if requires_grad:
             dr.enable_grad(p[self._k_pos])
             dr.enable_grad(p[self._k_color])
-        p.update()
         self._detach_normals(requires_grad)
         self.n_vertices, self.n_faces = n_v, n_f
         self.vertex_capacity, self.face_capacity = vcap, fcap
@@ -290,13 +323,14 @@ class MeshScene:
             self._update_edges(faces, table)
 
     def _detach_normals(self, requires_grad: bool) -> None:
-        """Let the mesh render with a detached copy of its vertex normals, an AD leaf.
+        """Let the mesh render with a copy of its vertex normals that is an AD leaf.
 
-        Mitsuba computes the normals from the positions in ``params.update()``; left
-        attached, every view's backward pass would traverse that computation (all faces)
-        again. Detached, the views of one update accumulate dL/dnormals on the leaf and
-        :meth:`_flush_normals` back-propagates it through the computation once. Measured
-        on the cup scene (45k faces, 128^2): 2.1 ms of a view's 9.5 ms interior backward.
+        Mitsuba computes the normals from the positions in ``params.update()`` (without
+        gradients, see :meth:`update`). The views of one update accumulate dL/dnormals on
+        the leaf and :meth:`_flush_normals` back-propagates it through the same
+        computation once (attached normals in every view's graph would traverse all faces
+        in each backward pass: on the cup scene, 45k faces 128^2, 2.1 ms of a view's
+        9.5 ms interior backward).
 
         The leaf is written into the mesh's buffer without marking the parameter dirty:
         an update whose keys include ``vertex_normals`` makes Mitsuba keep the given
@@ -310,11 +344,10 @@ class MeshScene:
         p = self.params
         ref, value_type, node, _ = p.properties[self._k_normals]  # as SceneParameters does
         buffer = p.get_property(ref, value_type, node)  # a view of the mesh's member
-        attached = type(buffer)(buffer)  # a handle of its own (the member changes below)
-        leaf = dr.detach(attached)
+        leaf = dr.detach(type(buffer)(buffer))  # a handle of its own
         dr.enable_grad(leaf)
         p.set_property(ref, value_type, leaf)
-        self._normals = (attached, leaf)
+        self._normals = leaf
 
     def _flush_normals(self) -> None:
         """Add dL/dnormals (accumulated on the normals leaf) to dL/dpositions, once."""
@@ -322,17 +355,19 @@ class MeshScene:
 
         if self._normals is None:
             return
-        attached, leaf = self._normals
+        leaf = self._normals
         with dr.resume_grad():
+            attached = mesh_vertex_normals(
+                self.mi, self.positions_var, self.params[self._k_faces], self.vertex_capacity
+            )
             dr.set_grad(attached, dr.grad(leaf))
             dr.enqueue(dr.ADMode.Backward, attached)
-            # The graph stays (no ClearEdges): more views may follow on this update.
             dr.traverse(dr.ADMode.Backward, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
         dr.clear_grad(leaf)
 
     def grad_vars(self) -> list:
         """The AD leaves that accumulate gradients (positions, colours, normals if any)."""
-        extra = [] if self._normals is None else [self._normals[1]]
+        extra = [] if self._normals is None else [self._normals]
         return [self.positions_var, self.colors_var, *extra]
 
     def _update_edges(self, faces: np.ndarray, table: EdgeTable | None = None) -> None:

@@ -186,7 +186,7 @@ def sample_points(
 
     if edges is None:
         dists = shape_distributions(scene, sensor)
-    elif len(scene.silhouette_shapes()) == 0:
+    elif not dr.grad_enabled(edges[1]):  # positions not differentiated (MeshScene.update)
         dists = None
     else:
         dists = edge_distribution(sensor, edges)
