@@ -376,8 +376,8 @@ def _start(run: _Run, resume: bool) -> None:
         )
         init_state(run.state, float(np.clip(ref, run.lo_lim, run.hi_lim)))
         run.stats = {"steps": [], "remesh": [], "vertices": [[0, run.state.V]]}
-        if run.use_density:
-            _update_density(run)
+        if run.use_density:  # before step 1: set-up, like the pseudo-GT renders
+            _update_density(run, phase="setup")
     run.stats["vertex_budget"] = run.budget  # in every checkpoint (hit_step survives resume)
     run.opt = AdaptiveOptimizer(
         cfg.optim, step=run.done, total_steps=cfg.iterations, length_unit=run.diag
@@ -417,11 +417,12 @@ def _smooth_lambda(run: _Run) -> float:
     return lam
 
 
-def _update_density(run: _Run, visible: dict | None = None) -> None:
+def _update_density(run: _Run, visible: dict | None = None, phase: str = "density") -> None:
     """Redo the TELC density column on the current mesh (``visible``: each training view's
-    occlusion test of it, the renderer holding it; tested here when None)."""
+    occlusion test of it, the renderer holding it; tested here when None), timed as
+    ``phase``."""
     state = run.state
-    with run.timer("density"):
+    with run.timer(phase):
         if visible is None:
             visible = mesh_visibility(run.renderer, state, run.train_ids)
         normals = (
