@@ -340,6 +340,16 @@ class LossConfig:
             the good band reached 0.00136 and the good cup got worse than its start.
             Silhouettes do not show a concavity's error: a visual hull fits its masks and
             keeps the full weight. Allowed: >= 0.
+        trust_px: in a training view without a mask, how far (pixels of the images
+            refined) the surface may grow beyond the initial mesh's rendered silhouette
+            (:mod:`mitremesh.optimize.trust`): the photometric loss stops there and the
+            coverage beyond is penalised with a weight ramping from 0 to ``w_mask`` over
+            the next ``trust_px`` pixels. Without it a textured background is fitted by
+            growing the surface into it: DTU scan 65 without masks at 200x150, 300 steps,
+            visual-hull start, its bounding-box diagonal grew 15 % (12 % of the vertices
+            over 2 % of the diagonal from the initial surface, onto the table) with 0 and
+            -0.02 % with 3, held-out masked PSNR 23.72 and 23.58 dB. 0 = off; views with
+            masks are unaffected. Allowed: >= 0 (0 = off).
     """
 
     w_rgb: float = 3.0
@@ -350,6 +360,7 @@ class LossConfig:
     w_normal_consistency: float = 1.0
     rgb_mask_erode: int = 1
     geo_trust_px: tuple[float, float] = (0.5, 1.5)
+    trust_px: float = 3.0
 
     RANGES: ClassVar[dict[str, str]] = {
         "w_rgb": ">= 0",
@@ -360,6 +371,7 @@ class LossConfig:
         "w_normal_consistency": ">= 0",
         "rgb_mask_erode": ">= 0",
         "geo_trust_px": ">= 0",
+        "trust_px": ">= 0 (0 = off)",
     }
 
     def __post_init__(self) -> None:
@@ -547,6 +559,13 @@ class RefineConfig:
             (``vertex_budget``). A capture loaded with ``--downscale 2`` has a quarter of
             the pixels and gets a quarter of the vertices. 0 = only ``max_vertices``.
             Allowed: >= 0.
+        runaway_vertices: stop the run (:mod:`mitremesh.optimize.guard`: one-line error,
+            the last checkpoint kept) when the vertex count passes this times the larger of
+            the initial count and the photos' one vertex per square pixel of the initial
+            surface (``vertex_budget``'s ``surface_px``). Allowed: >= 0 (0 = off).
+        runaway_bbox: stop the run when its bounding box reaches beyond the initial
+            mesh's by more than this fraction of the initial diagonal on any side: the
+            surface is growing into the background. Allowed: >= 0 (0 = off).
         optimize_positions: False freezes the geometry (colour-only phase).
         optimize_colors: False freezes the colours.
         density_every: recompute TELC density every n remesh calls (0 = only carry it).
@@ -596,6 +615,8 @@ class RefineConfig:
     min_edge_pixels: float = 2.0
     telc_min_pixels: float = 1.0
     vertex_budget: float = 1.0
+    runaway_vertices: float = 3.0
+    runaway_bbox: float = 0.1
     optimize_positions: bool = True
     optimize_colors: bool = True
     density_every: int = 5
@@ -626,6 +647,8 @@ class RefineConfig:
         "min_edge_pixels": ">= 0",
         "telc_min_pixels": ">= 0",
         "vertex_budget": ">= 0",
+        "runaway_vertices": ">= 0 (0 = off)",
+        "runaway_bbox": ">= 0 (0 = off)",
         "density_every": ">= 0 (0 = off)",
         "visibility_every": ">= 0 (0 = off)",
         "checkpoint_every": ">= 0 (0 = off)",

@@ -26,6 +26,7 @@ from ..mesh import Mesh
 from ..remesh import remesh
 from ..render.renderer import MeshRenderer
 from .checkpoint import check_resume, load_checkpoint, run_identity, save_checkpoint
+from .guard import RunawayGuard
 from .interrupt import DeferInterrupt
 from .limits import active_edge_limits, pixel_footprint, vertex_budget  # noqa: F401
 from .losses import masked_l1, rgb_loss
@@ -33,6 +34,7 @@ from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
 from .report import capture_background
 from .smoothing import HarmonicExtension, LaplacianSmoother
+from .trust import trust_maps, trust_penalty
 from .views import (
     density_maps,
     estimate_colors,
@@ -145,7 +147,8 @@ class _Level:
 
     ``images``, ``masks``, ``rgb_masks``, ``pseudo`` and ``backgrounds`` map a training
     view to its photo over the background, mask (None without), photometric-loss mask,
-    pseudo-GT maps (absent without ``w_geo``) and per-pixel background (None when constant).
+    pseudo-GT maps (absent without ``w_geo``) and per-pixel background (None when constant);
+    ``trust`` the trust-region weights of a view without a mask (:mod:`.trust`; else None).
     """
 
     renderer: MeshRenderer
@@ -155,6 +158,7 @@ class _Level:
     pseudo: dict
     backgrounds: dict
     nonfinite_start: tuple[int, int] = (0, 0)  # renderer's dropped-row counts at the start
+    trust: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -198,6 +202,8 @@ class _Run:
     budget: dict = field(default_factory=dict)  # limits.vertex_budget(), for stats.json
     remesh_cfg: object = None  # cfg.remesh with max_vertices = the budget's cap
     identity: dict = field(default_factory=dict)  # checkpoint.run_identity of the inputs
+    guard: RunawayGuard | None = None
+    last_checkpoint: int | None = None  # step of the checkpoint on disk
 
     @property
     def use_density(self) -> bool:
@@ -255,6 +261,8 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
     fields = (cfg, capture, renderer, train_ids, initial, diag, lo_lim, hi_lim, dmaps)
     run = _Run(*fields, background=background, timer=timer, ckpt_path=ckpt_path, edge_limits=limits)
     run.budget = budget
+    masked = all(m is not None for m in masks.values())
+    run.guard = RunawayGuard.for_run(initial.positions, budget["surface_px"], cfg, masked)
     run.remesh_cfg = dataclasses.replace(cfg.remesh, max_vertices=budget["cap"])
     run.channels = ["rgb", "alpha"] + (["depth", "normal"] if use_geo else [])
     full = _Level(
@@ -265,6 +273,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         pseudo,
         {i: background.image(i) for i in train_ids},
         tuple(renderer.scene.nonfinite_rows),
+        trust_maps(renderer, initial, masks, cfg.loss.trust_px, cfg.render.spp, pseudo),
     )
     coarse = None
     if cfg.coarse_until > 0 and _needs_coarse_phase(cfg, sil_px):
@@ -344,6 +353,7 @@ def _coarse_level(run: _Run, full: _Level) -> _Level | None:
         pseudo,
         {i: smaller(full.backgrounds[i], i) for i in ids},
         tuple(renderer.scene.nonfinite_rows),
+        trust_maps(renderer, run.initial, masks, cfg.loss.trust_px / f, cfg.render.spp, pseudo),
     )
     log.info(
         "coarse phase: the first %.0f%% of the steps at 1/%g of the image size (%d px side)",
@@ -365,6 +375,7 @@ def _start(run: _Run, resume: bool) -> None:
         run.call_index = int(extra["call_index"])
         run.timer.restore(extra.get("seconds", {}))
         run.budget["hit_step"] = run.stats.get("vertex_budget", {}).get("hit_step")
+        run.last_checkpoint = run.done
         log.info("resuming from %s at step %d", run.ckpt_path, run.done)
     else:
         run.state = run.initial.copy()
@@ -461,6 +472,7 @@ def _loop(run: _Run, progress: bool) -> None:
                     _remesh_phase(run)
                     if run.smoother is not None and run.smoother.lam != _smooth_lambda(run):
                         _topology_changed(run)  # the coarse phase ended between remeshes
+                    run.guard.check(run.state.positions, run.done, _kept(run))
                     if cfg.checkpoint_every > 0 and run.done % cfg.checkpoint_every == 0:
                         _checkpoint(run)
             bar.set_postfix(loss=f"{terms['total']:.4f}", V=run.state.V)
@@ -504,6 +516,7 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
                 len(views),
                 level.backgrounds[v],
                 w_geo=run.w_geo,
+                trust=level.trust.get(v),
             )
         with timer("backward"):
             renderer.backward(v, grads, seed=seed)
@@ -603,9 +616,19 @@ def _update_seen(run: _Run, visible: dict) -> None:
     state.set_attr(VIEWS_SEEN, seen[:, None].astype(np.float64))
 
 
+def _kept(run: _Run) -> str:
+    """What a stopped run leaves on disk (for :class:`RunawayGuard`'s message)."""
+    if run.ckpt_path is None:
+        return "no checkpoint is written (no output folder)"
+    if run.last_checkpoint is None:
+        return f"no checkpoint was written before (checkpoint_every {run.cfg.checkpoint_every})"
+    return f"the checkpoint of step {run.last_checkpoint} is kept in {run.ckpt_path}"
+
+
 def _checkpoint(run: _Run) -> None:
     if run.ckpt_path is None:
         return
+    run.last_checkpoint = run.done
     with run.timer("checkpoint"):
         extra = {
             "stats": run.stats,
@@ -673,6 +696,7 @@ def _image_losses(
     nviews,
     bg_image=None,
     w_geo: tuple[float, float] | None = None,
+    trust=None,
 ):
     """Losses of one rendered view; returns the image-space gradients by channel.
 
@@ -683,7 +707,9 @@ def _image_losses(
     ``bg_image`` (H, W, 3) is a per-pixel background: the render (made over black) is
     composited onto it here, and the gradient reaches alpha as -Σ_c dL/drgb_c·B_c.
     Without a mask the photometric loss covers the rendered coverage (alpha > 0.5)
-    eroded by ``loss.rgb_mask_erode``, and there is no silhouette term.
+    eroded by ``loss.rgb_mask_erode`` inside the trust region ``trust`` (H, W) (weights of
+    :func:`.trust.trust_weights`), and the coverage beyond it is penalised instead of the
+    silhouette term.
     """
     lc = cfg.loss
     grads = {}
@@ -692,6 +718,8 @@ def _image_losses(
         rgb = out["rgb"] if bg_image is None else composite(out["rgb"], out["alpha"], bg_image)
         if mask is None:
             rgb_mask = erode(out["alpha"] > 0.5, lc.rgb_mask_erode)
+            if trust is not None:
+                rgb_mask = rgb_mask & (trust <= 0)
         val, g = rgb_loss(rgb, image, rgb_mask, lc.ssim_weight)
         terms["rgb"] += w * lc.w_rgb * val
         grads["rgb"] = (w * lc.w_rgb) * g
@@ -701,6 +729,10 @@ def _image_losses(
         target = mask.astype(np.float32)
         val, g = masked_l1(out["alpha"], target, np.ones_like(target, dtype=bool))
         terms["mask"] += w * lc.w_mask * val
+        grads["alpha"] = grads.get("alpha", 0.0) + (w * lc.w_mask) * g
+    if mask is None and trust is not None and lc.w_mask > 0:
+        val, g = trust_penalty(out["alpha"], trust)
+        terms["trust"] += w * lc.w_mask * val
         grads["alpha"] = grads.get("alpha", 0.0) + (w * lc.w_mask) * g
     w_depth, w_normal = (lc.w_geo, lc.w_geo) if w_geo is None else w_geo
     if pgt is not None and lc.w_geo > 0:
