@@ -173,16 +173,46 @@ def adjacency(
     return a.tocsr()
 
 
+def csr_rows(matrix: sp.csr_matrix) -> np.ndarray:
+    """(nnz,) row index of each stored entry of ``matrix``."""
+    return np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+
+
+def with_diagonal(pattern: sp.csr_matrix, values: np.ndarray, diag: np.ndarray) -> sp.csr_matrix:
+    """The (V, V) CSR matrix with ``values`` (nnz,) on the entries of ``pattern`` (which
+    holds no diagonal entry, e.g. an adjacency with sorted rows) and ``diag`` (V,) on its
+    diagonal, each row's indices kept sorted.
+
+    O(nnz) passes and no sort: scipy's sparse sums and products sort and merge their
+    entries, which on a 307k-vertex mesh cost most of a smoother's set-up.
+    """
+    n = pattern.shape[0]
+    rows = csr_rows(pattern)
+    after = pattern.indices > rows  # entries right of the diagonal shift by one more
+    before = np.bincount(rows, weights=~after, minlength=n).astype(np.int64)
+    indptr = pattern.indptr + np.arange(n + 1)
+    out_idx = np.empty(pattern.nnz + n, dtype=pattern.indices.dtype)
+    out_val = np.empty(pattern.nnz + n, dtype=np.result_type(values, diag))
+    head = indptr[:-1] + before  # the diagonal's slot in each row
+    out_idx[head] = np.arange(n)
+    out_val[head] = diag
+    rest = np.arange(pattern.nnz) + rows + after
+    out_idx[rest] = pattern.indices
+    out_val[rest] = values
+    m = sp.csr_matrix((out_val, out_idx, indptr), shape=pattern.shape)
+    m.has_sorted_indices = bool(pattern.has_sorted_indices)
+    return m
+
+
 def uniform_laplacian(
     num_vertices: int, faces: np.ndarray, edges: np.ndarray | None = None
 ) -> sp.csr_matrix:
     """(V, V) uniform Laplacian L = I - D^-1 A, so (L @ x)_i = x_i - mean of 1-ring
     (``edges``: ``unique_edges(faces)[0]`` when the caller has it already)."""
     a = adjacency(num_vertices, faces, edges)
-    deg = np.asarray(a.sum(axis=1)).ravel()
+    deg = np.diff(a.indptr).astype(np.float64)
     inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
-    eye = sp.diags((deg > 0).astype(np.float64))
-    return (eye - sp.diags(inv) @ a).tocsr()
+    return with_diagonal(a, -inv[csr_rows(a)], (deg > 0).astype(np.float64))
 
 
 def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -40,6 +40,38 @@ def test_default_float32_solve_is_close_to_the_exact_one():
     assert 0 < sm.iterations < sm.maxiter
 
 
+def test_with_diagonal_equals_the_sparse_sum_with_sorted_rows():
+    """The sort-free assembly the smoother and the Laplacian use: same matrix as scipy's
+    diags + pattern, rows sorted; the smoother's system is I + lam (D - W)."""
+    import scipy.sparse as sp
+
+    from mitremesh.geometry import adjacency, csr_rows, vertex_normals, with_diagonal
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    adj = adjacency(len(v), f)
+    rng = np.random.default_rng(0)
+    vals, diag = rng.normal(size=adj.nnz), rng.normal(size=len(v))
+    m = with_diagonal(adj, vals, diag)
+    ref = (sp.diags(diag) + sp.csr_matrix((vals, adj.indices, adj.indptr))).tocsr()
+    assert abs(m - ref).max() == 0
+    srt = m.sorted_indices()
+    assert np.array_equal(srt.indices, m.indices) and m.has_sorted_indices
+    sm = LaplacianSmoother(len(v), f, 3.0, normals=vertex_normals(v, f))
+    w = (
+        np.clip(
+            np.einsum("ij,ij->i", *(vertex_normals(v, f)[i] for i in (csr_rows(adj), adj.indices))),
+            0,
+            1,
+        )
+        ** 4
+    )
+    lw = sp.diags(np.bincount(csr_rows(adj), weights=w)) - sp.csr_matrix(
+        (w, adj.indices, adj.indptr)
+    )
+    assert abs(sm.matrix - (sp.identity(len(v)) + 3.0 * lw)).max() < 1e-12
+
+
 def test_smoother_rejects_negative_lambda():
     v, f = _sphere(1)
     with pytest.raises(ValueError, match="lam"):

@@ -8,6 +8,7 @@ import scipy.sparse as sp
 from ..geometry import (
     EdgeTable,
     edge_lengths,
+    edge_table,
     row_products,
     scatter_add,
     uniform_laplacian,
@@ -36,17 +37,23 @@ def laplacian_loss(
     return value, grad
 
 
-def face_adjacency_mean(faces: np.ndarray, face_edges: np.ndarray | None = None) -> sp.csr_matrix:
+def face_adjacency_mean(faces: np.ndarray, table: EdgeTable | None = None) -> sp.csr_matrix:
     """(F, F) row-normalized face adjacency over shared edges (rows of isolated faces = 0).
 
-    ``face_edges``: ``unique_edges(faces)[1]`` when the caller has it already.
+    ``table``: the :func:`~mitremesh.geometry.edge_table` of ``faces`` when the caller has
+    it already; on a manifold mesh its half-edge pairs give the adjacency without a sort.
+    An edge of more than two faces links its faces in a chain.
     """
-    fe = unique_edges(faces)[1] if face_edges is None else face_edges
-    e = fe.ravel()  # (3F,) edge id of each face side
-    order = np.argsort(e, kind="stable")
-    es, fs = e[order], order // 3
-    pair = es[1:] == es[:-1]  # consecutive sides sharing an edge (manifold: 2 per edge)
-    a, b = fs[:-1][pair], fs[1:][pair]
+    if table is not None and int(table.count.max(initial=0)) <= 2:
+        two = table.halves[table.count == 2]
+        a, b = two[:, 0] // 3, two[:, 1] // 3
+    else:
+        fe = unique_edges(faces)[1] if table is None else table.face_edges
+        e = fe.ravel()  # (3F,) edge id of each face side
+        order = np.argsort(e, kind="stable")
+        es, fs = e[order], order // 3
+        pair = es[1:] == es[:-1]  # consecutive sides sharing an edge
+        a, b = fs[:-1][pair], fs[1:][pair]
     nf = len(faces)
     i, j = np.concatenate([a, b]), np.concatenate([b, a])
     deg = np.bincount(i, minlength=nf).astype(np.float64)
@@ -133,12 +140,11 @@ class Regularizer:
         self.faces = faces
         self.dtype = dtype
         if table is None:
-            self.edges, face_edges = unique_edges(faces)  # (E, 2), (F, 3)
-        else:
-            self.edges, face_edges = table.edges, table.face_edges
+            table = edge_table(np.asarray(faces, dtype=np.int64), num_vertices)
+        self.edges = table.edges  # (E, 2)
         self.lap = uniform_laplacian(num_vertices, faces, self.edges).astype(dtype)
         self.lap_t = self.lap.T.tocsr()
-        self.adj_mean = face_adjacency_mean(faces, face_edges).astype(dtype)
+        self.adj_mean = face_adjacency_mean(faces, table).astype(dtype)
         self.adj_mean_t = self.adj_mean.T.tocsr()
         self.scatter = corner_scatter(num_vertices, faces).astype(dtype)
 

@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..geometry import adjacency, row_products
+from ..geometry import adjacency, csr_rows, row_products, with_diagonal
 
 
 class LaplacianSmoother:
@@ -58,22 +58,28 @@ class LaplacianSmoother:
         self.lam = float(lam)
         self.tol = float(tol)
         self.maxiter = int(maxiter)
-        adj = (adjacency(num_vertices, faces) if adj is None else adj).tocoo()
+        adj = (adjacency(num_vertices, faces) if adj is None else adj).tocsr()
+        rows = csr_rows(adj)
         if normals is None:
-            w = np.ones(len(adj.data))
+            w = np.ones(adj.nnz)
         else:  # feature-aware: no smoothing across creases, rims and thin walls
-            cos = np.einsum("ij,ij->i", normals[adj.row], normals[adj.col])
-            w = np.clip(cos, 0.0, 1.0) ** normal_power
-        adj = sp.csr_matrix((w, (adj.row, adj.col)), shape=adj.shape)
-        deg = np.asarray(adj.sum(axis=1)).ravel()
-        self.matrix = (sp.diags(1.0 + lam * deg) - lam * adj).tocsr()  # (V, V) SPD
+            n = np.ascontiguousarray(np.asarray(normals, dtype=np.float64).T)  # (3, V)
+            cos = sum(np.take(n[k], rows) * np.take(n[k], adj.indices) for k in range(3))
+            w = np.power(np.clip(cos, 0.0, 1.0), normal_power)
+        self._adj, self._w = adj, w
+        deg = np.bincount(rows, weights=w, minlength=num_vertices)  # weighted degrees
+        self._deg = deg
         # CG runs on the Jacobi-scaled system S A S y = S b (x = S y, S = diag(A)^-1/2):
         # unit diagonal, so no preconditioner product per iteration.
         self.scale = 1.0 / np.sqrt(1.0 + lam * deg)  # (V,)
-        s = sp.diags(self.scale)
-        scaled = sp.identity(num_vertices) - s @ (lam * adj) @ s
-        self.scaled = scaled.tocsr().astype(dtype)
+        off = (-lam * w) * np.take(self.scale, rows) * np.take(self.scale, adj.indices)
+        self.scaled = with_diagonal(adj, off.astype(dtype), np.ones(num_vertices, dtype))
         self.iterations = 0  # of the last solve
+
+    @property
+    def matrix(self) -> sp.csr_matrix:
+        """The (V, V) SPD system I + λL of the weighted graph Laplacian L (for checks)."""
+        return with_diagonal(self._adj, -self.lam * self._w, 1.0 + self.lam * self._deg)
 
     def solve(
         self, b: np.ndarray, tol: float | None = None, x0: np.ndarray | None = None
