@@ -49,6 +49,9 @@ Sections (each optional):
   scene (``dense_overhead_ratio``, ``dense_time_ratio``, ``overhead_ratio_300k``) and the
   real DTU scan 65 capture with the dtu preset (``real_minutes_400x300``,
   ``real_minutes_800x600``, ``real_worst_psnr_gain_db``): see ``scripts/_bench_density.py``.
+- ``nomask`` (issue 32): DTU scan 65 and a band on a noise background refined without their
+  masks, evaluated inside them (``nomask_psnr_gain_db``, ``nomask_vertex_ratio``,
+  ``nomask_bbox_growth``): see ``scripts/_bench_nomask.py``.
 
 Usage::
 
@@ -58,6 +61,7 @@ Usage::
     python scripts/bench_refine.py --sections baseline --json out/baseline.json
     python scripts/bench_refine.py --sections density --json out/density.json
     python scripts/bench_refine.py --sections real --json out/real.json
+    python scripts/bench_refine.py --sections nomask --json out/nomask.json
     python scripts/bench_refine.py --quick                                  # < 5 minutes
 """
 
@@ -71,6 +75,7 @@ import time
 from pathlib import Path
 
 import _bench_density
+import _bench_nomask
 import numpy as np
 
 from mitremesh import config
@@ -778,6 +783,7 @@ def main(argv=None) -> int:
             "limits",
             "density",
             "real",
+            "nomask",
         ],
     )
     p.add_argument("--scenes", nargs="+", default=["band", "bumpy", "cup"])
@@ -823,6 +829,11 @@ def main(argv=None) -> int:
     )
     p.add_argument("--real-steps", type=int, default=1000, help="real: refine steps")
     p.add_argument("--real-downscales", type=float, nargs="+", default=[4.0, 2.0])
+    p.add_argument("--nomask-downscale", type=float, default=4.0, help="nomask: DTU downscale")
+    p.add_argument("--nomask-steps", type=int, default=1000, help="nomask: DTU refine steps")
+    p.add_argument(
+        "--nomask-scene-steps", type=int, default=300, help="nomask: noise-scene steps (0: skip)"
+    )
     p.add_argument("--root", type=Path, default=Path("out/bench_scenes"))
     p.add_argument("--json", type=Path, help="write results as JSON")
     p.add_argument("--quick", action="store_true", help="small settings (< 5 minutes)")
@@ -836,6 +847,7 @@ def main(argv=None) -> int:
         args.scale_repeats = 1
         args.density_iterations, args.uncapped_steps = 30, 0
         args.real_steps, args.real_downscales = 20, [8.0]
+        args.nomask_steps, args.nomask_downscale, args.nomask_scene_steps = 20, 8.0, 20
     results: dict = {"settings": {k: str(v) for k, v in vars(args).items()}}
     text = ""
     for sec in args.sections:
@@ -851,6 +863,7 @@ def main(argv=None) -> int:
                 a, r, scene, good_initial_mesh, evaluate, table
             ),
             "real": lambda a, r: _bench_density.section_real(a, r, table),
+            "nomask": lambda a, r: _bench_nomask.section_nomask(a, r, scene, table),
         }[sec]
         res, md = fn(args, args.root)
         results[sec] = res
@@ -858,6 +871,9 @@ def main(argv=None) -> int:
             results.update({k: v for k, v in res.items() if k.startswith(("worst_", "scale_"))})
         if sec in ("density", "real"):
             heads = ("dense_", "overhead_ratio_", "real_")
+            results.update({k: v for k, v in res.items() if k.startswith(heads)})
+        if sec == "nomask":
+            heads = ("nomask_",)
             results.update({k: v for k, v in res.items() if k.startswith(heads)})
         text += md
     print(text)
