@@ -28,7 +28,7 @@ from mitremesh.render.renderer import MeshRenderer
 
 #: Phases of refine's stats["seconds"] that render, differentiate and compare the views.
 RENDER_PHASES = ("render", "backward", "loss")
-#: Phases of the loop (all but "setup"; "density" includes the refresh before step 1).
+#: Phases of the loop (all but "setup", which includes the density pass before step 1).
 LOOP_PHASES = RENDER_PHASES + (
     "scene_update",
     "optimizer",

@@ -8,6 +8,7 @@ from _remesh_meshes import grid, icosphere, make_mesh, torus
 
 from mitremesh.config import RemeshConfig
 from mitremesh.errors import InputError
+from mitremesh.geometry import edge_table
 from mitremesh.mesh import Mesh
 from mitremesh.remesh import (
     build_topology,
@@ -205,8 +206,8 @@ def test_remesh_is_deterministic_and_reports():
     mesh = make_mesh("torus", 3, 1, 0.3, 1.2, 0.5)
     cfg = RemeshConfig(seed=5)
     a, ra = remesh(mesh, cfg, 1, flip=True)
-    b, rb = remesh(mesh, cfg, 1, flip=True)
-    np.testing.assert_array_equal(a.faces, b.faces)
+    b, rb = remesh(mesh, cfg, 1, flip=True, table=edge_table(mesh.faces, mesh.V))
+    np.testing.assert_array_equal(a.faces, b.faces)  # (the caller's table: the same result)
     np.testing.assert_array_equal(a.positions, b.positions)
     assert ra.counts() == rb.counts()
     assert ra.collapsed > 0 and ra.split > 0 and ra.flipped > 0

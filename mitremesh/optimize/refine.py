@@ -571,6 +571,7 @@ def _remesh_phase(run: _Run) -> None:
             run.remesh_cfg,
             call_index=run.call_index,
             min_length=run.edge_limits["telc_min"],
+            table=run.topology,
         )
         run.call_index += 1
     _note_budget(run, report)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..config import RemeshConfig
 from ..errors import InputError
+from ..geometry import EdgeTable
 from ..mesh import Mesh
 from .carry import carry_column
 from .collapse import collapse_edges
@@ -23,6 +24,7 @@ from .order import spatial_order
 from .pack import pack
 from .split import split_edges
 from .thresholds import mesh_thresholds
+from .topology import build_topology
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +103,7 @@ def remesh(
     call_index: int = 0,
     flip: bool | None = None,
     min_length: float = 0.0,
+    table: EdgeTable | None = None,
 ) -> tuple[Mesh, RemeshReport]:
     """One remeshing pass: collapse, split, pack, and flips when due.
 
@@ -113,6 +116,8 @@ def remesh(
         flip: force flips on (True) or off (False); None follows ``cfg.flip_every``.
         min_length: texture density shortens no target edge length below this (world
             units; :func:`~mitremesh.remesh.thresholds.vertex_thresholds`).
+        table: the :func:`~mitremesh.geometry.edge_table` of ``mesh.faces``, when the
+            caller has it (saves building it again for the collapses).
 
     Returns:
         (new mesh, report). The same inputs give the same result.
@@ -132,8 +137,9 @@ def remesh(
         return mesh, rep
 
     t = time.perf_counter()
+    topo = None if table is None else build_topology(mesh.faces, mesh.V, table)
     mesh, rep.parents["collapse"], rep.collapsed = collapse_edges(
-        mesh, lo, rng=rng, shortest_prob=cfg.shortest_prob
+        mesh, lo, rng=rng, shortest_prob=cfg.shortest_prob, topology=topo
     )
     rep.seconds["collapse"] = time.perf_counter() - t
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import edge_table
+from ..geometry import EdgeTable, edge_table
 
 _OPP = np.array([2, -1, -1], dtype=np.int64)  # half-edge h -> h + _OPP[h % 3] is opposite
 
@@ -108,12 +108,16 @@ class Topology:
         return np.where(h >= 0, self.half_opposite(np.maximum(h, 0)), -1)
 
 
-def build_topology(faces: np.ndarray, num_vertices: int | None = None) -> Topology:
+def build_topology(
+    faces: np.ndarray, num_vertices: int | None = None, table: EdgeTable | None = None
+) -> Topology:
     """Unique edges and edge maps of ``faces``.
 
     Args:
         faces: (F, 3) int64 vertex indices.
         num_vertices: V; defaults to ``faces.max() + 1``.
+        table: the :func:`~mitremesh.geometry.edge_table` of ``faces`` and V, when the
+            caller has it (refine keeps one per topology).
 
     Returns:
         The :class:`Topology` of the faces.
@@ -128,7 +132,8 @@ def build_topology(faces: np.ndarray, num_vertices: int | None = None) -> Topolo
     V = nv if num_vertices is None else int(num_vertices)  # noqa: N806
     if faces.size and (faces.min() < 0 or nv > V):
         raise ValueError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {nv - 1}]")
-    table = edge_table(faces, V)
+    if table is None or table.face_edges.shape != faces.shape:
+        table = edge_table(faces, V)
     edges, count = table.edges, table.count
     valence = np.bincount(edges[:, 0], minlength=V) + np.bincount(edges[:, 1], minlength=V)
     boundary_vertex = np.zeros(V, dtype=bool)
