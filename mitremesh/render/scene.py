@@ -75,22 +75,24 @@ def choose_capacity(n: int, current: int | None, growth: float) -> int:
 
 def pad_mesh(
     positions: np.ndarray,
-    faces: np.ndarray,
+    faces: np.ndarray | None,
     colors: np.ndarray,
     vertex_capacity: int,
     face_capacity: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Flat float32/uint32 buffers of the padded mesh.
 
     Args:
-        positions: (V, 3), V > 0; faces: (F, 3); colors: (V, 3).
+        positions: (V, 3), V > 0; faces: (F, 3), or None to pad the vertices only;
+            colors: (V, 3).
         vertex_capacity: > V (one padding vertex at least, the sink of padding faces).
         face_capacity: > F (one padding face at least, see the module docstring).
 
     Returns:
-        (Vc*3,) float32 positions, (Fc*3,) uint32 faces, (Vc*3,) float32 colours.
+        (Vc*3,) float32 positions, (Fc*3,) uint32 faces (None without ``faces``), (Vc*3,)
+        float32 colours.
     """
-    n_v, n_f = len(positions), len(faces)
+    n_v, n_f = len(positions), 0 if faces is None else len(faces)
     if vertex_capacity <= n_v or face_capacity <= n_f or n_v == 0:
         raise ValueError(
             f"capacities ({vertex_capacity}, {face_capacity}) too small for V={n_v}, F={n_f}"
@@ -103,6 +105,8 @@ def pad_mesh(
     pos[-1] = hi + SINK_DISTANCE * diag  # the sink
     col = np.zeros((vertex_capacity, 3), np.float32)
     col[:n_v] = colors
+    if faces is None:
+        return pos.ravel(), None, col.ravel()
     fac = np.full((face_capacity, 3), vertex_capacity - 1, np.uint32)
     fac[:n_f] = faces
     return pos.ravel(), fac.ravel(), col.ravel()
@@ -186,15 +190,20 @@ def mesh_vertex_normals(mi, positions, faces, n_vertices: int):
 
 
 def check_mesh_arrays(
-    positions: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
+    positions: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, check_faces: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Validate and normalize (V,3) positions, (F,3) faces, (V,3) colours (default grey)."""
+    """Validate and normalize (V,3) positions, (F,3) faces, (V,3) colours (default grey).
+
+    ``check_faces`` False: ``faces`` are known valid int64 faces for this V (returned as
+    they are)."""
     positions = np.asarray(positions, dtype=np.float64)
-    faces = np.asarray(faces)
     if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
         raise ValueError(f"positions: expected a (V, 3) array with V > 0, got {positions.shape}")
     if not np.isfinite(positions).all():
         raise ValueError("positions: contains NaN or infinite values")
+    if not check_faces:
+        return positions, faces, _check_colors(colors, positions)
+    faces = np.asarray(faces)
     if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
         raise ValueError(f"faces: expected an (F, 3) integer array with F > 0, got {faces.shape}")
     if not np.issubdtype(faces.dtype, np.integer):
@@ -203,12 +212,16 @@ def check_mesh_arrays(
         raise ValueError(
             f"faces: indices must lie in [0, {len(positions)}), got [{faces.min()}, {faces.max()}]"
         )
+    return positions, faces.astype(np.int64), _check_colors(colors, positions)
+
+
+def _check_colors(colors: np.ndarray | None, positions: np.ndarray) -> np.ndarray:
     if colors is None:
-        colors = np.full_like(positions, 0.5)
+        return np.full_like(positions, 0.5)
     colors = np.asarray(colors, dtype=np.float64)
     if colors.shape != positions.shape:
         raise ValueError(f"colors: expected shape {positions.shape}, got {colors.shape}")
-    return positions, faces.astype(np.int64), colors
+    return colors
 
 
 class MeshScene:
@@ -278,15 +291,25 @@ class MeshScene:
 
         Args:
             positions: (V, 3) float; faces: (F, 3) int; colors: (V, 3) in [0, 1] or None.
-            requires_grad: enable gradients on positions and colours (also makes Mitsuba
-                prepare the silhouette data structures).
+            requires_grad: enable gradients on positions and colours (after Mitsuba's
+                update, see below, and with the silhouette edge table of ``faces``).
             table: the edge table of ``faces`` when the caller has it (saves building
                 the silhouette edges' table after a topology change).
         """
         import drjit as dr
 
         mi = self.mi
-        positions, faces, colors = check_mesh_arrays(positions, faces, colors)
+        # The faces of most updates are the last ones (a step moves vertices only): then
+        # they are neither checked nor padded again (at 307k vertices ~0.1 s a step).
+        known = (
+            self._faces is not None
+            and len(positions) == self.n_vertices
+            and np.shape(faces) == self._faces.shape
+            and np.array_equal(self._faces, faces)
+        )
+        positions, faces, colors = check_mesh_arrays(
+            positions, self._faces if known else faces, colors, check_faces=not known
+        )
         n_v, n_f = len(positions), len(faces)
         vcap = choose_capacity(n_v + 1, self.vertex_capacity or None, self.growth)
         fcap = choose_capacity(n_f + 1, self.face_capacity or None, self.growth)
@@ -294,12 +317,8 @@ class MeshScene:
             self._build(vcap, fcap)
         if (vcap, fcap) != (self.vertex_capacity, self.face_capacity):
             log.debug("mesh capacity -> %d vertices, %d faces", vcap, fcap)
-        pos, fac, col = pad_mesh(positions, faces, colors, vcap, fcap)
-        same_topology = (
-            (vcap, fcap) == (self.vertex_capacity, self.face_capacity)
-            and self._faces is not None
-            and np.array_equal(self._faces, faces)
-        )
+        same_topology = known and (vcap, fcap) == (self.vertex_capacity, self.face_capacity)
+        pos, fac, col = pad_mesh(positions, None if same_topology else faces, colors, vcap, fcap)
         p = self.params
         p[self._k_pos] = to_drjit(mi.Float, pos, np.float32)
         if not same_topology:  # unchanged faces: Mitsuba skips its edge rebuild
