@@ -161,7 +161,10 @@ class AdaptiveOptimizer:
                 prev[:] = step
         if extension is not None:
             free = extension.free
-            own = mesh.attrs["ref_len"][free] * m1h[free] / max(median_rms, 1e-8)
+            # never larger than a seen vertex's normalized step: a strong own gradient
+            # (a sliver of the initial mesh, 3e4x the median) jumped half the diagonal
+            scale = np.maximum(rms[free], max(median_rms, 1e-8))
+            own = mesh.attrs["ref_len"][free] * m1h[free] / scale
             step = extension(step)
             step[free] += cfg.unseen_own * own
         mesh.positions -= self._lr() * step
