@@ -161,8 +161,8 @@ class AdaptiveOptimizer:
                 prev[:] = step
         if extension is not None:
             free = extension.free
-            # never larger than a seen vertex's normalized step: a strong own gradient
-            # (a sliver of the initial mesh, 3e4x the median) jumped half the diagonal
+            # never larger than a seen vertex's normalized step: an own gradient 3e4x the
+            # median (DTU scan 65, visual hull, no masks) jumped half the diagonal
             scale = np.maximum(rms[free], max(median_rms, 1e-8))
             own = mesh.attrs["ref_len"][free] * m1h[free] / scale
             step = extension(step)
