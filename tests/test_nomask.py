@@ -160,3 +160,16 @@ def test_cli_exits_2_on_a_runaway(noise_scene, tmp_path, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "refine stopped at step" in err[0] and "Traceback" not in err[0]
+
+
+def test_bench_section_skips_the_dtu_row_without_the_capture(tmp_path, capsys):
+    from argparse import Namespace
+
+    from _scripts import load_script
+
+    bench = load_script("_bench_nomask")
+    args = Namespace(dtu=str(tmp_path / "absent"), nomask_downscale=4.0, nomask_steps=1)
+    args.nomask_scene_steps = 0
+    res, md = bench.section_nomask(args, tmp_path, None, lambda rows, cols, title: title)
+    assert "skipped" in res and "absent" in res["skipped"] and res["rows"] == []
+    assert "DTU row skipped" in capsys.readouterr().out and "skipped" in md
