@@ -557,8 +557,11 @@ class RefineConfig:
             min(this, ``remesh.max_vertices``); the first time the cap holds a split back
             is logged, and stats.json records the cap and whether it was hit
             (``vertex_budget``). A capture loaded with ``--downscale 2`` has a quarter of
-            the pixels and gets a quarter of the vertices. 0 = only ``max_vertices``.
-            Allowed: >= 0.
+            the pixels and gets a quarter of the vertices. 0 = only ``max_vertices``. The
+            pixel floor (``min_edge_pixels``) alone gives about 0.35 per px², which this
+            cap leaves free; it holds runs with ``min_edge_pixels`` = 0 or a fine TELC
+            bound (band 256², dtc limits kept: 0.5 gave 52.6k vertices and 1.0 105k with
+            the same Chamfer, 0.00088 / 0.00090, 300 steps). Allowed: >= 0.
         runaway_vertices: stop the run (:mod:`mitremesh.optimize.guard`: one-line error,
             the last checkpoint kept) when the vertex count passes this times the larger of
             the initial count and the photos' one vertex per square pixel of the initial
@@ -671,8 +674,11 @@ def preset(name: str) -> RefineConfig:
       sphere, i.e. a bounding-box diagonal of about 2, so the fractions below are half
       the paper's numbers). On DTU scan 65 at full resolution the paper measured 159k
       vertices and Chamfer 0.76 there, 609k and the same 0.76 at (2e-4, 2e-3), 46k and
-      0.82 at (8e-4, 8e-3); its main DTU setting (1e-4, 1e-3) lies past the knee. The
-      vertex count is further held to what the photos support (``vertex_budget``).
+      0.82 at (8e-4, 8e-3); its main DTU setting (1e-4, 1e-3) lies past the knee. On
+      photos too coarse for these limits (the pixel floor above their maximum, e.g. DTU
+      at ``--downscale`` 2 or 4) the limits move up to the pixel floor, keeping their
+      ratio (:func:`mitremesh.optimize.limits.active_edge_limits`, with the measurement
+      that decided it); ``min_edge_pixels = 0`` keeps them, under ``vertex_budget``.
     - ``fast``: a short smoke-test run.
     """
     if name == "synthetic":

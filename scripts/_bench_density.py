@@ -2,7 +2,8 @@
 paper's mesh density costs per step, and the real DTU scan 65 capture with the dtu preset.
 
 - ``density``: a generated scene at 256², 24 views, good start (TSDF of noisy GT depth):
-  the dense run (preset ``dtc``: edges at the paper's knee, held to the vertex budget) and
+  the dense run (preset ``dtc`` with ``min_edge_pixels`` 0: edges at the paper's knee
+  instead of the pixel floor, held to ``--budgets`` vertices per px² of surface) and
   the pixel-floor run (the default limits) for ``--density-iterations`` steps each;
   vertices, seconds per step and their split, Chamfer, masked held-out PSNR. Keys
   ``dense_overhead_ratio`` (the dense run's loop time outside render + backward + loss
@@ -92,7 +93,8 @@ def uncapped_overhead(cap, init, steps: int) -> dict:
     grows the mesh for ``steps`` steps; a second refine from that mesh runs ``steps``
     more, and its loop is what is measured."""
     cfg = config.preset("dtc")
-    cfg.vertex_budget, cfg.iterations, cfg.checkpoint_every = 0.0, steps, 0
+    cfg.vertex_budget, cfg.min_edge_pixels = 0.0, 0.0  # the paper's limits, no cap
+    cfg.iterations, cfg.checkpoint_every = steps, 0
     grown = refine(cap, init, cfg, progress=False).mesh.with_attrs(["color"])
     res = refine(cap, grown, cfg, progress=False)
     out = step_split(res.stats, steps)
@@ -113,14 +115,14 @@ def uncapped_overhead(cap, init, steps: int) -> dict:
 def section_density(args, root, scene, good_initial_mesh, evaluate, table) -> tuple[dict, str]:
     cap, _, gt = scene(args.density_scene, root, 24, 256)
     init = good_initial_mesh(cap, gt, root / f"{args.density_scene}_24v_256px")
-    runs = [(f"dense (dtc preset, vertex_budget {b:g})", "dtc", b) for b in args.budgets]
+    runs = [(f"dense (dtc limits kept, vertex_budget {b:g})", "dtc", b) for b in args.budgets]
     runs.append(("pixel floor (default)", "synthetic", None))
     rows = []
     for label, name, budget in runs:
         cfg = config.preset(name)
         cfg.iterations, cfg.checkpoint_every = args.density_iterations, 0
-        if budget is not None:
-            cfg.vertex_budget = budget
+        if budget is not None:  # the paper's limits, not moved up to the pixel floor
+            cfg.vertex_budget, cfg.min_edge_pixels = budget, 0.0
         row = dense_row(cap, init, gt, cfg, label, evaluate)
         row.pop("_refined")
         rows.append(row)

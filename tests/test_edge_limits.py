@@ -30,17 +30,22 @@ def setup():
     return mesh, cams, float(np.sqrt(3.0)), pixel_footprint(mesh, cams)
 
 
-def test_pixel_floor_above_the_max_pins_at_the_max_and_warns(setup, caplog):
+def test_pixel_floor_above_the_max_moves_the_limits_up_and_warns(setup, caplog):
     mesh, cams, diag, foot = setup
     cfg = config.preset("dtu")  # the paper's DTU limits, far below 2 px on 64x64 views
-    assert cfg.min_edge_pixels * foot > cfg.edge_limits[1] * diag
+    floor = cfg.min_edge_pixels * foot
+    assert floor > cfg.edge_limits[1] * diag
     with caplog.at_level(logging.WARNING, logger="mitremesh.optimize.limits"):
         lim = active_edge_limits(cfg, mesh, cams, diag)
-    assert lim["hi"] == pytest.approx(cfg.edge_limits[1] * diag)
-    assert lim["lo"] == lim["hi"] and lim["hi_source"] == "edge_limits"
-    assert lim["lo_source"] == "edge_limits max (pixel floor above it)"
-    assert lim["pixel_floor"] == pytest.approx(cfg.min_edge_pixels * foot)
-    assert "exceeds edge_limits max" in caplog.text
+    ratio = cfg.edge_limits[1] / cfg.edge_limits[0]
+    assert lim["lo"] == pytest.approx(floor) and lim["hi"] == pytest.approx(floor * ratio)
+    assert lim["lo_source"] == "min_edge_pixels"
+    assert lim["hi_source"] == "min_edge_pixels x edge_limits ratio"
+    assert lim["pixel_floor"] == pytest.approx(floor)
+    assert "lie under the pixel floor" in caplog.text and "min_edge_pixels = 0" in caplog.text
+    cfg.min_edge_pixels = 0.0  # the way to keep the preset's limits on any camera
+    kept = active_edge_limits(cfg, mesh, cams, diag)
+    assert (kept["lo_frac"], kept["hi_frac"]) == pytest.approx(cfg.edge_limits)
 
 
 def test_pixel_floor_between_the_limits_lifts_only_lo(setup):

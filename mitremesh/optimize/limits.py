@@ -20,10 +20,15 @@ log = logging.getLogger(__name__)
 def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> dict:
     """The reference-edge-length bounds a run enforces, and which setting set each.
 
-    ``hi`` is always ``edge_limits[1]·diag``. The pixel floor ``min_edge_pixels`` × the
-    pixel footprint may lift ``lo`` above ``edge_limits[0]·diag`` but never above ``hi``:
-    a preset's maximum (the paper's DTU/DTC limits) holds on any camera. When the floor
-    exceeds ``hi`` the reference length is pinned at ``hi`` and a warning says so.
+    The pixel floor ``min_edge_pixels`` × the pixel footprint lifts ``lo`` above
+    ``edge_limits[0]·diag`` when it is higher. When it lies above ``edge_limits[1]·diag``
+    too (a preset's limits, the paper's, on photos too coarse for them), the floor wins:
+    the pair moves up to (floor, floor × max/min), keeping its ratio, and a warning says
+    what the preset's limits would cost. Measured (2026-12-24, band 24 views 256², good
+    start, 300 steps, ``bench_refine.py --sections density``): the dtc limits held at
+    0.5 / 1 vertex per px² of surface gave 52.6k / 105k vertices, Chamfer 0.00088 /
+    0.00090 at 2.09 / 2.23 s a step; the pixel floor 34.2k vertices, 0.00083 at 1.08 s.
+    ``min_edge_pixels`` = 0 keeps a preset's limits on any camera.
 
     Args:
         cfg: the run's settings (``edge_limits``, ``min_edge_pixels``).
@@ -34,7 +39,7 @@ def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> d
     Returns:
         JSON-ready dict: ``lo``/``hi`` (world units), ``lo_frac``/``hi_frac`` (fractions of
         ``diag``), ``lo_source``/``hi_source`` (``"edge_limits"``, ``"min_edge_pixels"`` or
-        ``"edge_limits max (pixel floor above it)"``), ``telc_min``/``telc_min_frac`` (how
+        ``"min_edge_pixels x edge_limits ratio"``), ``telc_min``/``telc_min_frac`` (how
         short texture may make an edge: ``telc_min_pixels`` pixels) and, with a floor,
         ``pixel_floor`` (world) and ``pixel_floor_frac``.
     """
@@ -47,15 +52,22 @@ def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> d
         floor = cfg.min_edge_pixels * footprint
         out.update(pixel_floor=floor, pixel_floor_frac=floor / diag)
         if floor > hi:
+            ratio = hi / lo
             log.warning(
-                "min_edge_pixels = %g (%.3g of the diagonal) exceeds edge_limits max %g: the "
-                "reference edge length is pinned at the max; lower min_edge_pixels or raise "
-                "edge_limits",
+                "edge_limits (%g, %g) of the diagonal lie under the pixel floor (min_edge_pixels"
+                " = %g: %.3g of the diagonal): the limits move up to (%.3g, %.3g), as fine as the"
+                " photos resolve; min_edge_pixels = 0 keeps edge_limits, at about %.0fx the "
+                "vertices and their cost per step",
+                cfg.edge_limits[0],
+                cfg.edge_limits[1],
                 cfg.min_edge_pixels,
                 floor / diag,
-                cfg.edge_limits[1],
+                floor / diag,
+                floor * ratio / diag,
+                (floor / hi) ** 2,
             )
-            lo, out["lo_source"] = hi, "edge_limits max (pixel floor above it)"
+            lo, out["lo_source"] = floor, "min_edge_pixels"
+            hi, out["hi_source"] = floor * ratio, "min_edge_pixels x edge_limits ratio"
         elif floor > lo:
             lo, out["lo_source"] = floor, "min_edge_pixels"
     out.update(lo=lo, hi=hi, lo_frac=lo / diag, hi_frac=hi / diag)
