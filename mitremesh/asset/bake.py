@@ -143,5 +143,8 @@ def bake_texture(
     texture = pad_texture(texture.reshape(res, res, 3), filled.reshape(res, res))
     covered = np.zeros(res * res, dtype=bool)
     covered[texel] = True
-    log.info("baked %d texels (%d unseen by any photo)", len(texel), report.get("texels_unseen", 0))
+    if views is None:
+        log.info("baked %d texels from the dense mesh's colours", len(texel))
+    else:
+        log.info("baked %d texels (%d unseen by any photo)", len(texel), report["texels_unseen"])
     return texture, covered.reshape(res, res), report
