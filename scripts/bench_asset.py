@@ -179,8 +179,9 @@ def _picture(path: Path, shots: dict, rows: dict, n: int, mask) -> None:
         slice(max(ys.min() - pad, 0), ys.max() + pad),
         slice(max(xs.min() - pad, 0), xs.max() + pad),
     )
+    tuned = ", fine-tuned" if best.startswith("ft_") else ""
     labels = ("photo (held out)", f"dense {rows['dense']['faces'] // 1000}k faces",
-              f"textured {n // 1000}k faces")  # fmt: skip
+              f"textured {n // 1000}k faces{tuned}")  # fmt: skip
     before_after_png(path, [shots["photo"][box]], [shots["dense"][box]], [shots[best][box]], labels)
 
 
