@@ -56,7 +56,7 @@ def active_edge_limits(cfg: RefineConfig, initial: Mesh, cams, diag: float) -> d
             log.warning(
                 "edge_limits (%g, %g) of the diagonal lie under the pixel floor (min_edge_pixels"
                 " = %g: %.3g of the diagonal): the limits move up to (%.3g, %.3g), as fine as the"
-                " photos resolve; min_edge_pixels = 0 keeps edge_limits, at about %.0fx the "
+                " photos resolve; min_edge_pixels = 0 keeps edge_limits, at about %.2gx the "
                 "vertices and their cost per step",
                 cfg.edge_limits[0],
                 cfg.edge_limits[1],
