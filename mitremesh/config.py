@@ -758,16 +758,16 @@ class InitConfig:
 
     Attributes:
         voxel_size: voxel edge as a fraction of the longest side of the grid bounds
-            (1/128 gives 128 voxels along that side).
-        truncation: TSDF truncation distance in voxels.
+            (1/128 gives 128 voxels along that side). Allowed: in (0, 1].
+        truncation: TSDF truncation distance in voxels. Allowed: > 0.
         bounds: (x0, y0, z0, x1, y1, z1) world-space grid box; None = estimated from the
             input (depth points, Gaussian centres, or a coarse visual hull of the masks).
         padding: margin added on every side of estimated bounds, as a fraction of their
-            extent.
+            extent. Allowed: >= 0.
         chunk_voxels: voxels processed at once; bounds the temporary memory of fusion and
-            carving (about 60 bytes per voxel per chunk).
+            carving (about 60 bytes per voxel per chunk). Allowed: >= 1.
         min_component_fraction: connected pieces with fewer faces than this fraction of the
-            largest piece are removed.
+            largest piece are removed. Allowed: in [0, 1].
         keep_largest: keep only the largest connected piece.
         carve_missing_depth: where no mask exists, treat pixels without depth (0, inf,
             NaN) as empty space seen through (generated and Gaussian depth); False treats
@@ -776,13 +776,13 @@ class InitConfig:
             camera-space z; they are converted before fusion.
         depth_scale: scene units per stored depth value, > 0 (``--depth-scale``; 0.001 reads
             16-bit millimetres into a scene in metres). None: depth files hold scene
-            units, and integer files are refused (their unit is not guessed).
+            units, and integer files are refused (their unit is not guessed). Allowed: > 0.
         hull_min_views: fraction of the views in whose image a voxel must lie to count as
-            inside the visual hull (stops stray regions seen by only a few cameras).
+            inside the visual hull (stops stray regions seen by only a few cameras). Allowed: in [0, 1].
         color: per-vertex colours: "photos" (projected into the photos with visibility),
             "volume" (fused colour volume of the TSDF), or "none".
-        gaussian_spp: samples per pixel when rendering Gaussian splats to depth.
-        gaussian_alpha: rendered Gaussian opacity below which a pixel counts as empty.
+        gaussian_spp: samples per pixel when rendering Gaussian splats to depth. Allowed: >= 1.
+        gaussian_alpha: rendered Gaussian opacity below which a pixel counts as empty. Allowed: in [0, 1].
         gaussian_depth: which rendered Gaussian depth is fused: "median" (where the
             transmittance reaches 0.5; sharp at depth edges) or "expected" (opacity-weighted
             mean z).
@@ -804,39 +804,54 @@ class InitConfig:
     gaussian_alpha: float = 0.5
     gaussian_depth: Literal["median", "expected"] = "median"
 
+    RANGES: ClassVar[dict[str, str]] = {
+        "voxel_size": "in (0, 1]",
+        "truncation": "> 0",
+        "padding": ">= 0",
+        "chunk_voxels": ">= 1",
+        "min_component_fraction": "in [0, 1]",
+        "depth_scale": "> 0",
+        "hull_min_views": "in [0, 1]",
+        "gaussian_spp": ">= 1",
+        "gaussian_alpha": "in [0, 1]",
+    }
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
 
 @dataclasses.dataclass
 class RelightConfig:
     """Material transfer, fine-tuning/estimation and env-map relighting (DESIGN §10).
 
     Attributes:
-        iterations: material fine-tuning iterations after a transfer (0 = none).
-        estimate_iterations: iterations when materials are estimated without a cloud.
-        lr: Adam learning rate of the material values (they live in [0, 1]).
-        lr_final: learning rate reached at the last iteration (exponential decay).
-        views_per_iter: photos rendered per iteration.
-        spp_train: samples per pixel of the differentiable (``prb``) renders.
-        spp_render: samples per pixel of the relit (``path``) renders.
-        max_depth: path length of both integrators (the photos' renderer should match).
+        iterations: material fine-tuning iterations after a transfer (0 = none). Allowed: >= 0.
+        estimate_iterations: iterations when materials are estimated without a cloud. Allowed: >= 0.
+        lr: Adam learning rate of the material values (they live in [0, 1]). Allowed: > 0.
+        lr_final: learning rate reached at the last iteration (exponential decay). Allowed: > 0.
+        views_per_iter: photos rendered per iteration. Allowed: >= 1.
+        spp_train: samples per pixel of the differentiable (``prb``) renders. Allowed: >= 1.
+        spp_render: samples per pixel of the relit (``path``) renders. Allowed: >= 1.
+        max_depth: path length of both integrators (the photos' renderer should match). Allowed: >= 1.
         loss: "l2" or "l1" image loss inside the masks.
         smooth_weight: weight of the uniform-Laplacian smoothness term on the materials
-            (filters transfer noise; relative to the image loss, both as means).
+            (filters transfer noise; relative to the image loss, both as means). Allowed: >= 0.
         fit_metallic: optimize metallic too (R3DG has none; off keeps it as transferred).
-        min_roughness: lower clamp of roughness while fitting.
+        min_roughness: lower clamp of roughness while fitting. Allowed: in [0, 1].
         average_from: the fit returns the mean of the iterates from this fraction of the
-            run on (Polyak averaging against Monte-Carlo gradient noise; 1.0 = last iterate).
+            run on (Polyak averaging against Monte-Carlo gradient noise; 1.0 = last iterate). Allowed: in [0, 1].
         albedo_solver: "jacobi" (default): base colour takes preconditioned Gauss-Newton
             steps (diagonal scale from one backward pass per photo; the image is nearly
             linear in albedo), roughness/metallic use Adam; "adam": Adam for all.
-        jacobi_step: step fraction of the Jacobi albedo update (<= 1).
-        roughness_lr_scale: Adam learning rate of roughness/metallic relative to ``lr``.
+        jacobi_step: step fraction of the Jacobi albedo update (<= 1). Allowed: in (0, 1].
+        roughness_lr_scale: Adam learning rate of roughness/metallic relative to ``lr``. Allowed: > 0.
         transfer: "auto" (one-to-one when the cloud is our binding or keeps its count and
             order, else k-NN), "index" (one-to-one by index) or "knn"; see
             :mod:`mitremesh.relight.transfer`.
-        knn: neighbours of the k-NN transfer.
-        normal_cos: minimum normal agreement (cosine) of the k-NN transfer.
+        knn: neighbours of the k-NN transfer. Allowed: >= 1.
+        normal_cos: minimum normal agreement (cosine) of the k-NN transfer. Allowed: in [-1, 1].
         envmap_convention: "r3dg" (z-up lat-long lookup of R3DG) or "mitsuba" (y-up).
-        envmap_rotation: rotation of the env maps about the world up axis, degrees.
+        envmap_rotation: rotation of the env maps about the world up axis, degrees. Allowed: in [-360, 360].
         photo_srgb: photos are sRGB-encoded (converted to linear before fitting, so the
             materials are linear albedo). ``mitremesh relight`` sets it from the capture's
             ``color_space`` unless ``--srgb``/``--linear`` or a config file says otherwise.
@@ -845,7 +860,7 @@ class RelightConfig:
             training light (shadowing and interreflection included;
             :mod:`mitremesh.relight.shading`); "scale" takes the vertex/photo colours with
             one global brightness factor and roughness 0.5.
-        seed: view-sampling and render seed.
+        seed: view-sampling and render seed. Allowed: >= 0.
     """
 
     iterations: int = 100
@@ -872,6 +887,29 @@ class RelightConfig:
     envmap_rotation: float = 0.0
     photo_srgb: bool = False
     seed: int = 0
+
+    RANGES: ClassVar[dict[str, str]] = {
+        "iterations": ">= 0",
+        "estimate_iterations": ">= 0",
+        "lr": "> 0",
+        "lr_final": "> 0",
+        "views_per_iter": ">= 1",
+        "spp_train": ">= 1",
+        "spp_render": ">= 1",
+        "max_depth": ">= 1",
+        "smooth_weight": ">= 0",
+        "min_roughness": "in [0, 1]",
+        "average_from": "in [0, 1]",
+        "jacobi_step": "in (0, 1]",
+        "roughness_lr_scale": "> 0",
+        "knn": ">= 1",
+        "normal_cos": "in [-1, 1]",
+        "envmap_rotation": "in [-360, 360]",
+        "seed": ">= 0",
+    }
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclasses.dataclass

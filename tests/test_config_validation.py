@@ -78,7 +78,7 @@ def test_good_values_load_with_their_types(tmp_path):
 
 
 RANGED = [config.RenderConfig, config.RemeshConfig, config.LossConfig, config.OptimConfig,
-          RefineConfig, LargeStepsConfig]  # fmt: skip
+          RefineConfig, LargeStepsConfig, config.InitConfig, config.RelightConfig]  # fmt: skip
 
 
 @pytest.mark.parametrize("cls", RANGED, ids=lambda c: c.__name__)
@@ -90,8 +90,9 @@ def test_each_range_rule_is_stated_in_its_docstring(cls):
         entry = re.split(r"\n {8}\S", doc.split(f"\n        {name}: ", 1)[1])[0]
         entry = " ".join(entry.split())  # the paragraph up to the next field's line
         assert f"Allowed: {rule}." in entry, f"{cls.__name__}.{name}: {entry[-80:]}"
-        assert config.in_range(getattr(cls(), name)[0] if isinstance(getattr(cls(), name), tuple)
-                               else getattr(cls(), name), rule)  # fmt: skip
+        default = getattr(cls(), name)  # None: off (e.g. InitConfig.depth_scale)
+        assert default is None or config.in_range(default[0] if isinstance(default, tuple)
+                                                  else default, rule)  # fmt: skip
     for f in dataclasses.fields(cls):  # every numeric field has its rule
         value = getattr(cls(), f.name)
         values = value if isinstance(value, tuple) else (value,)
