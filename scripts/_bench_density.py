@@ -94,6 +94,7 @@ def uncapped_overhead(cap, init, steps: int) -> dict:
     more, and its loop is what is measured."""
     cfg = config.preset("dtc")
     cfg.vertex_budget, cfg.min_edge_pixels = 0.0, 0.0  # the paper's limits, no cap
+    cfg.runaway_vertices = 0.0  # growing past what the photos support is the point here
     cfg.iterations, cfg.checkpoint_every = steps, 0
     grown = refine(cap, init, cfg, progress=False).mesh.with_attrs(["color"])
     res = refine(cap, grown, cfg, progress=False)

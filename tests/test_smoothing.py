@@ -139,15 +139,15 @@ def test_refine_is_scale_invariant(mi, tmp_path):
         _, gt = _scaled(cap0, gt0, s)
         renderer = MeshRenderer([v.camera for v in cap.views])
         cds, psnrs = [], []
-        for seed in (0, 1):  # two runs per scale: remeshing makes single runs chaotic
+        for seed in (0, 1, 2):  # three runs per scale: remeshing makes single runs chaotic
             cfg = config.preset("fast")
             cfg.iterations, cfg.deterministic, cfg.seed = 60, True, seed
             res = refine(cap, init, cfg, progress=False, renderer=renderer)
             m, _ = render_metrics(renderer, cap, res.mesh.with_attrs(["color"]), cap.test_ids)
             cds.append(chamfer(res.mesh, gt)["mean"] / s)
             psnrs.append(m["psnr_masked"])
-        rows[s] = (float(np.mean(cds)), float(np.mean(psnrs)))
-    cd1, p1 = rows[1.0]
+        rows[s] = (float(np.mean(cds)), float(np.mean(psnrs)), [round(c, 6) for c in cds])
+    cd1, p1, _ = rows[1.0]
     assert cd1 < 0.8 * chamfer(init0, gt0)["mean"], "the runs improve the mesh"
     for s in (0.1, 10.0):
         assert abs(rows[s][0] / cd1 - 1) < 0.05, rows
