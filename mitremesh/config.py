@@ -758,7 +758,7 @@ class InitConfig:
 
     Attributes:
         voxel_size: voxel edge as a fraction of the longest side of the grid bounds
-            (1/128 gives 128 voxels along that side). Allowed: in (0, 1].
+            (1/128 gives 128 voxels along that side). Allowed: in (0, 0.5].
         truncation: TSDF truncation distance in voxels. Allowed: > 0.
         bounds: (x0, y0, z0, x1, y1, z1) world-space grid box; None = estimated from the
             input (depth points, Gaussian centres, or a coarse visual hull of the masks).
@@ -805,7 +805,7 @@ class InitConfig:
     gaussian_depth: Literal["median", "expected"] = "median"
 
     RANGES: ClassVar[dict[str, str]] = {
-        "voxel_size": "in (0, 1]",
+        "voxel_size": "in (0, 0.5]",
         "truncation": "> 0",
         "padding": ">= 0",
         "chunk_voxels": ">= 1",

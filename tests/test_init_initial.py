@@ -50,7 +50,7 @@ def test_method_choice_and_errors(torus, tmp_path):
         initial_mesh(cap, "depth")
     with pytest.raises(InputError, match="must be one of"):
         initial_mesh(cap, "poisson")
-    with pytest.raises(ConfigError, match="init.voxel_size"):
+    with pytest.raises(ConfigError, match=r"voxel_size: expected in \(0, 0.5\]"):
         initial_mesh(cap, cfg=InitConfig(voxel_size=0))
     with pytest.raises(ConfigError, match="init.color"):
         initial_mesh(cap, cfg=InitConfig(color="vertex"))
