@@ -23,5 +23,8 @@ fi
 echo "[test] ruff check + format check"
 ruff check mitremesh tests scripts
 ruff format --check mitremesh tests scripts
+# One pytest worker per core (pytest-xdist), a test file's tests in one worker (module
+# fixtures and generated scenes are built once per file); PYTEST_WORKERS=0 runs in-process.
 echo "[test] pytest"
-HYPOTHESIS_PROFILE="${HYPOTHESIS_PROFILE:-ci}" python -m pytest -q "$@"
+HYPOTHESIS_PROFILE="${HYPOTHESIS_PROFILE:-ci}" python -m pytest -q \
+  -n "${PYTEST_WORKERS:-auto}" --dist loadfile "$@"
