@@ -3,7 +3,7 @@
 # and run the whole test suite on the CPU (Mitsuba variant llvm_ad_rgb), slow tests included (the strict docs build and
 # the wheel/sdist install among them), after ruff lint and format checks.
 # Extra arguments go to pytest: scripts/test.sh -m "not slow" is the quick run for the
-# edit-test loop (under 3 min on 2 cores), scripts/test.sh tests/test_docs.py -x one file.
+# edit-test loop (1.4 min on 2 cores; the full run 2.5 min), scripts/test.sh tests/test_docs.py -x one file.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/scripts/setup.sh" dev,largesteps,ray,docs,asset
