@@ -9,8 +9,9 @@ paper's mesh density costs per step, and the real DTU scan 65 capture with the d
   ``dense_overhead_ratio`` (the dense run's loop time outside render + backward + loss
   over render + backward + loss) and ``dense_time_ratio`` (dense / pixel-floor seconds).
   Then the same ratio where the issue asks for it, at >= 300k vertices: the dense run's
-  mesh grown without a budget (``--uncapped-steps``), refined for ``--uncapped-steps``
-  more steps from there (``overhead_ratio_300k``).
+  mesh grown without a budget in runs of ``--uncapped-steps`` steps until it has 300k
+  vertices, refined for ``--uncapped-steps`` more steps from there
+  (``overhead_ratio_300k``).
 - ``real``: DTU scan 65 (``--dtu``) at ``--downscale 4`` and ``2``, visual-hull start,
   preset ``dtu``, ``--real-steps`` steps: held-out masked PSNR/SSIM before and after,
   vertices, minutes; keys ``real_minutes_400x300``, ``real_minutes_800x600`` and
@@ -38,6 +39,12 @@ LOOP_PHASES = RENDER_PHASES + (
     "density",
     "checkpoint",
 )
+
+
+#: Vertices the uncapped row grows the mesh to before it measures (the issue's >= 300k).
+UNCAPPED_VERTICES = 300_000
+#: Most growing runs of ``--uncapped-steps`` steps the uncapped row makes to get there.
+UNCAPPED_GROW_RUNS = 6
 
 
 def step_split(stats: dict, steps: int) -> dict:
@@ -90,13 +97,18 @@ def evaluate_run(cap, init, gt, cfg, evaluate) -> dict:
 
 def uncapped_overhead(cap, init, steps: int) -> dict:
     """The step split at >= 300k vertices and 4 views: the dtc preset without a budget
-    grows the mesh for ``steps`` steps; a second refine from that mesh runs ``steps``
+    grows the mesh in runs of ``steps`` steps until it has :data:`UNCAPPED_VERTICES`
+    (at most :data:`UNCAPPED_GROW_RUNS` runs); a refine from that mesh runs ``steps``
     more, and its loop is what is measured."""
     cfg = config.preset("dtc")
     cfg.vertex_budget, cfg.min_edge_pixels = 0.0, 0.0  # the paper's limits, no cap
     cfg.runaway_vertices = 0.0  # growing past what the photos support is the point here
     cfg.iterations, cfg.checkpoint_every = steps, 0
-    grown = refine(cap, init, cfg, progress=False).mesh.with_attrs(["color"])
+    grown = init
+    for _ in range(UNCAPPED_GROW_RUNS):
+        grown = refine(cap, grown, cfg, progress=False).mesh.with_attrs(["color"])
+        if grown.V >= UNCAPPED_VERTICES:
+            break
     res = refine(cap, grown, cfg, progress=False)
     out = step_split(res.stats, steps)
     out.update(
