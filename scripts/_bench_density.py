@@ -75,11 +75,27 @@ def dense_row(cap, init, gt, cfg, label: str, evaluate) -> dict:
     return row
 
 
-def evaluate_run(cap, init, gt, cfg, evaluate) -> dict:
+def timed_refine(cap, init, cfg, train=None):
+    """``refine`` of ``init`` on ``train`` (default ``cap``) with a renderer of ``cap``'s
+    cameras: (result, renderer, seconds of the refine)."""
     renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
     t0 = time.perf_counter()
-    res = refine(cap, init, cfg, progress=False, renderer=renderer)
-    seconds = time.perf_counter() - t0
+    res = refine(cap if train is None else train, init, cfg, progress=False, renderer=renderer)
+    return res, renderer, time.perf_counter() - t0
+
+
+def held_out_metrics(renderer, cap, res) -> tuple[dict, dict]:
+    """``render_metrics`` (masked PSNR/SSIM, ...) of the initial and the refined mesh of
+    ``res`` on ``cap``'s held-out views, composited onto the run's background."""
+    bg = res.background
+    m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids, background=bg)
+    refined = res.mesh.with_attrs(["color"])
+    m1, _ = render_metrics(renderer, cap, refined, cap.test_ids, background=bg)
+    return m0, m1
+
+
+def evaluate_run(cap, init, gt, cfg, evaluate) -> dict:
+    res, renderer, seconds = timed_refine(cap, init, cfg)
     refined = res.mesh.with_attrs(["color"])
     row = evaluate(renderer, cap, res.initial, refined, gt, res.background)
     row.pop("_renders")
@@ -170,13 +186,9 @@ def real_row(path: Path, downscale: float, steps: int) -> dict:
     init_s = time.perf_counter() - t0
     cfg = config.preset("dtu")
     cfg.iterations, cfg.checkpoint_every = steps, 0
-    renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
-    t0 = time.perf_counter()
-    res = refine(cap, init, cfg, progress=False, renderer=renderer)
-    seconds = time.perf_counter() - t0
-    m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids, background=res.background)
+    res, renderer, seconds = timed_refine(cap, init, cfg)
+    m0, m1 = held_out_metrics(renderer, cap, res)
     refined = res.mesh.with_attrs(["color"])
-    m1, _ = render_metrics(renderer, cap, refined, cap.test_ids, background=res.background)
     cam = cap.views[0].camera
     row = {
         "resolution": f"{cam.width}x{cam.height}",

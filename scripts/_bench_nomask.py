@@ -18,16 +18,13 @@ views *with* the masks (masked PSNR, over the run's own background):
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _bench_density import held_out_metrics, timed_refine
 
 from mitremesh import config
-from mitremesh.optimize.refine import refine
-from mitremesh.optimize.report import render_metrics
-from mitremesh.render.renderer import MeshRenderer
 
 
 def _diag(positions: np.ndarray) -> float:
@@ -46,14 +43,9 @@ def run_pair(cap, init, steps: int, label: str) -> dict:
     for tag, train in (("nomask", without_masks(cap)), ("masked", cap)):
         cfg = config.preset("synthetic")
         cfg.iterations, cfg.checkpoint_every = steps, 0
-        renderer = MeshRenderer([v.camera for v in cap.views], cfg.render)
-        t0 = time.perf_counter()
-        res = refine(train, init, cfg, progress=False, renderer=renderer)
-        seconds = time.perf_counter() - t0
-        bg = res.background
+        res, renderer, seconds = timed_refine(cap, init, cfg, train=train)
+        m0, m1 = held_out_metrics(renderer, cap, res)
         refined = res.mesh.with_attrs(["color"])
-        m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids, background=bg)
-        m1, _ = render_metrics(renderer, cap, refined, cap.test_ids, background=bg)
         row[f"{tag}_psnr_init"] = m0["psnr_masked"]
         row[f"{tag}_psnr_refined"] = m1["psnr_masked"]
         row[f"{tag}_psnr_gain_db"] = m1["psnr_masked"] - m0["psnr_masked"]
