@@ -222,6 +222,8 @@ class TestExportScene:
         assert f"{xml}: cannot write: disk full (no space left on device)" in line, line
         _no_temp_files(xml.parent)
         assert not xml.exists()
+        # the photos and the mesh written before the XML are removed with it
+        assert sorted(p.name for p in xml.parent.iterdir()) == [], list(xml.parent.iterdir())
 
 
 class TestBatch:

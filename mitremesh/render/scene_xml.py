@@ -448,30 +448,55 @@ def export_capture_scene(
 
     Returns:
         ``xml_path``.
+
+    A failure part-way (a full disk, an interrupt) removes the photos and the mesh file
+    this call wrote, so that a scene is either written whole or not at all.
     """
     xml_path = Path(xml_path)
     folder = xml_path.parent
     images = folder / "images"
     if images.is_dir() and any(images.iterdir()):
         raise InputError(f"{images}: already holds files; export into an empty folder")
-    ids = sensor_ids([v.name for v in capture.views])
-    write_photos(images, capture.views, ids)
-    colors = mesh.attrs.get("color")
-    if colors is None:
-        colors = np.full((mesh.V, 3), 0.5)
     mesh_file = f"{xml_path.stem}_mesh.ply"
-    save_mesh(folder / mesh_file, Mesh(mesh.positions, mesh.faces, {"color": colors}),
-              float_colors=float_colors)  # fmt: skip
-    xml = vcolor_scene_xml(
-        capture.cameras,
-        ids,
-        mesh_file,
-        1.0 if float_colors else UCHAR_SCALE,
-        capture.test_ids,
-        background,
-        spp,
-        xml_path.name,
-        capture.meta.get("color_space", "srgb"),
-    )
-    write_text_atomic(xml_path, xml)
+    # what was there before, so that a failed export removes what it wrote and only that
+    before = {d: set(d.iterdir()) if d.is_dir() else None for d in (images, folder / "masks")}
+    new_mesh = None if (folder / mesh_file).exists() else folder / mesh_file
+    try:
+        ids = sensor_ids([v.name for v in capture.views])
+        write_photos(images, capture.views, ids)
+        colors = mesh.attrs.get("color")
+        if colors is None:
+            colors = np.full((mesh.V, 3), 0.5)
+        save_mesh(folder / mesh_file, Mesh(mesh.positions, mesh.faces, {"color": colors}),
+                  float_colors=float_colors)  # fmt: skip
+        xml = vcolor_scene_xml(
+            capture.cameras,
+            ids,
+            mesh_file,
+            1.0 if float_colors else UCHAR_SCALE,
+            capture.test_ids,
+            background,
+            spp,
+            xml_path.name,
+            capture.meta.get("color_space", "srgb"),
+        )
+        write_text_atomic(xml_path, xml)
+    except BaseException:
+        _remove_new(before, new_mesh)
+        raise
     return xml_path
+
+
+def _remove_new(before: dict, new_file: Path | None) -> None:
+    """Undo a failed export: the folders of ``before`` that it made, the files it added
+    to those that were there (``before[folder]``: their entries then), and ``new_file``."""
+    import shutil
+
+    for folder, entries in before.items():
+        if entries is None:
+            shutil.rmtree(folder, ignore_errors=True)
+        elif folder.is_dir():
+            for p in set(folder.iterdir()) - entries:
+                p.unlink(missing_ok=True)
+    if new_file is not None:
+        new_file.unlink(missing_ok=True)
