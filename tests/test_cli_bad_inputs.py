@@ -220,10 +220,9 @@ class TestExportScene:
                 str(tmp / "scene" / "init.ply"), "--out", str(xml)]  # fmt: skip
         line = _error_line(argv, capsys)
         assert f"{xml}: cannot write: disk full (no space left on device)" in line, line
-        _no_temp_files(xml.parent)
-        assert not xml.exists()
-        # the photos and the mesh written before the XML are removed with it
-        assert sorted(p.name for p in xml.parent.iterdir()) == [], list(xml.parent.iterdir())
+        # the photos, masks and mesh written before the XML are removed with it, and the
+        # output folder the command made with them
+        assert not xml.parent.exists(), list(xml.parent.iterdir())
 
 
 class TestBatch:
@@ -257,6 +256,34 @@ class TestBatch:
         assert err.startswith("mitremesh batch: error: job 'band': out ") and "\n" not in err
         assert f"in use by another mitremesh run (pid {holder.pid} on" in err, err
         assert sorted(p.name for p in job.iterdir()) == [".mitremesh.lock"]  # the holder's
+
+
+@pytest.mark.parametrize("command", ["eval", "relight", "export-scene"])
+def test_output_folder_in_use_by_another_process(cases, command, capsys):
+    """eval, relight and export-scene take the output folder's lock as refine does: a second command
+    into a folder a running one writes to is refused before any work, nothing changed."""
+    tmp = cases[0]
+    out = tmp / f"o_locked_{command}"
+    if command == "eval":
+        argv = ["eval", "--capture", str(tmp / "scene"), "--mesh",
+                str(tmp / "scene" / "init.ply"), "--out", str(out)]  # fmt: skip
+    elif command == "export-scene":
+        argv = ["export-scene", "--capture", str(tmp / "scene"), "--mesh",
+                str(tmp / "scene" / "init.ply"), "--out", str(out / "scene.xml")]  # fmt: skip
+    else:
+        argv = ["relight", "--mesh", str(tmp / "sphere.ply"), "--materials",
+                str(tmp / "r3dg.ply"), "--envmap", "sky", "--out", str(out), "--views", "1",
+                "--res", "8", "--spp", "1"]  # fmt: skip
+    holder = hold_lock(out)
+    try:
+        before = snapshot(tmp)
+        line = _error_line(argv, capsys)
+        assert line.startswith(f"mitremesh {command}: error: --out "), line
+        assert f"in use by another mitremesh run (pid {holder.pid} on" in line, line
+        assert snapshot(tmp) == before
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
 
 
 def test_every_case_is_checked(cases):

@@ -99,14 +99,22 @@ def _scene_meshes(capture_dir: Path) -> dict:
 def run(args) -> int:
     from ..atomic import check_output_path
     from ..errors import InputError
-    from ..evaluate.harness import evaluate_mesh
-    from ..io.meshes import load_mesh
-    from ..pipeline import load_capture
+    from ..lock import folder_lock
 
     if (args.dtu is None) != (args.scan is None):
         raise InputError("--dtu DIR and --scan N go together")
     cfg = build_config(args)
     check_output_path(args.out, [args.capture, args.mesh, args.gt, args.init, args.stats])
+    with folder_lock(args.out):  # one command per output folder, as refine
+        return _evaluate(args, cfg)
+
+
+def _evaluate(args, cfg) -> int:
+    from ..errors import InputError
+    from ..evaluate.harness import evaluate_mesh
+    from ..io.meshes import load_mesh
+    from ..pipeline import load_capture
+
     capture = load_capture(args.capture, downscale=args.downscale)
     gt_path, init_path = args.gt, args.init
     if not args.no_scene_meshes and args.capture.is_dir():

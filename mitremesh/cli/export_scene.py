@@ -35,17 +35,19 @@ def run(args) -> int:
     from ..atomic import check_output_path
     from ..errors import InputError
     from ..io.meshes import load_mesh
+    from ..lock import folder_lock
     from ..pipeline import load_capture
     from ..render.scene_xml import export_capture_scene
 
     if args.out.suffix.lower() != ".xml":
         raise InputError(f"--out {args.out}: expected a .xml file name")
     check_output_path(args.out, [args.capture, args.mesh], folder=False)
-    capture = load_capture(args.capture, downscale=args.downscale)
-    mesh = load_mesh(args.mesh)
-    xml = export_capture_scene(
-        capture, mesh, args.out, args.float_colors, tuple(args.background), args.spp
-    )
+    with folder_lock(args.out.parent):  # one command per output folder, as refine
+        capture = load_capture(args.capture, downscale=args.downscale)
+        mesh = load_mesh(args.mesh)
+        xml = export_capture_scene(
+            capture, mesh, args.out, args.float_colors, tuple(args.background), args.spp
+        )
     kind = "float" if args.float_colors else "uchar (texture scale 1/255)"
     print(f"wrote {xml}: {len(capture.views)} sensors, {mesh.V} vertices, {kind} colours")
     print(f"photos in {xml.parent / 'images'}/ named <sensor id>.png; next: "

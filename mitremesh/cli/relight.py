@@ -261,12 +261,20 @@ def _summary(args, job: _Job, result, envmaps, cameras) -> dict:
 
 
 def run(args) -> int:
-    from ..atomic import check_output_path, write_text_atomic
+    from ..atomic import check_output_path
+    from ..lock import folder_lock
+
+    check_output_path(args.out, [args.mesh, args.materials, args.gaussians, args.capture])
+    with folder_lock(args.out):  # one command per output folder, as refine
+        return _relight(args)
+
+
+def _relight(args) -> int:
+    from ..atomic import write_text_atomic
     from ..io.meshes import save_mesh
     from ..relight import Envmap, relight
     from ..relight.pipeline import save_relit
 
-    check_output_path(args.out, [args.mesh, args.materials, args.gaussians, args.capture])
     for source in [*args.envmap, args.train_envmap]:  # decode every light before any work
         if source is not None:
             Envmap.load(source)
