@@ -54,6 +54,12 @@ def test_export_then_load_gives_the_capture_back(scene, tmp_path, capsys):
     assert any("texture scale 0.00392157" in r for r in sc.meta["mesh_report"])
     with pytest.raises(InputError, match="already holds files"):
         _export_raw(scene, xml)
+    other = tmp_path / "masks_taken" / "scene.xml"  # the masks' folder is checked too
+    (other.parent / "masks").mkdir(parents=True)
+    (other.parent / "masks" / "mine.png").write_bytes(b"a file of the user's")
+    with pytest.raises(InputError, match="masks: already holds files"):
+        _export_raw(scene, other)
+    assert sorted(p.name for p in other.parent.rglob("*")) == ["masks", "mine.png"]
 
 
 def _export_raw(scene, xml):

@@ -454,12 +454,13 @@ def export_capture_scene(
     """
     xml_path = Path(xml_path)
     folder = xml_path.parent
-    images = folder / "images"
-    if images.is_dir() and any(images.iterdir()):
-        raise InputError(f"{images}: already holds files; export into an empty folder")
+    images, masks = folder / "images", folder / "masks"
+    for d in (images, masks) if any(v.mask is not None for v in capture.views) else (images,):
+        if d.is_dir() and any(d.iterdir()):
+            raise InputError(f"{d}: already holds files; export into an empty folder")
     mesh_file = f"{xml_path.stem}_mesh.ply"
     # what was there before, so that a failed export removes what it wrote and only that
-    before = {d: set(d.iterdir()) if d.is_dir() else None for d in (images, folder / "masks")}
+    before = {d: set(d.iterdir()) if d.is_dir() else None for d in (images, masks)}
     new_mesh = None if (folder / mesh_file).exists() else folder / mesh_file
     try:
         ids = sensor_ids([v.name for v in capture.views])
