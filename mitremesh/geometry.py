@@ -142,17 +142,45 @@ def _pool():
     return _POOL[0]
 
 
+def _row_blocks(matrix: sp.csr_matrix) -> list:
+    """(first row, end row, CSR rows) blocks of ``matrix``, one per pool thread, made on
+    first use and kept on the matrix (the matrices passed here are built once per topology
+    and never changed in place)."""
+    blocks = matrix.__dict__.get("_row_blocks")
+    if blocks is None:
+        n = _pool()._max_workers
+        cuts = np.searchsorted(matrix.indptr, np.linspace(0, matrix.nnz, n + 1)[1:-1])
+        bounds = [0, *sorted({int(c) for c in cuts}), matrix.shape[0]]
+        blocks = [(lo, hi, matrix[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
+        matrix.__dict__["_row_blocks"] = blocks
+    return blocks
+
+
 def row_products(matrix: sp.spmatrix, x: np.ndarray) -> np.ndarray:
     """``matrix`` (M, N) applied to each row of ``x`` (k, N): a (k, M) array.
 
     One sparse product per contiguous row: faster than ``matrix @ x.T`` on a (N, k) array,
-    and the (k, N) layout keeps the caller's element-wise passes cheap too. For large
-    matrices the rows run on a shared thread pool (each row's product is the same
-    single-threaded scipy call, so the result does not depend on the threads).
+    and the (k, N) layout keeps the caller's element-wise passes cheap too. For large CSR
+    matrices the products run on a shared thread pool, one task per row of ``x`` and
+    block of the matrix's rows (about equal non-zeros, one block per thread: three rows of
+    ``x`` on two threads as three whole products left one thread idle a third of the
+    time; 310k vertices, 2.2M non-zeros: 4.3 -> 3.3 ms). Each output row is the same
+    single-threaded scipy product of a matrix row, so the result does not depend on the
+    threads or the blocks.
     """
-    if matrix.nnz < THREADED_NNZ or len(x) < 2:
+    if matrix.nnz < THREADED_NNZ:
         return np.stack([matrix @ row for row in x])
-    return np.stack(list(_pool().map(matrix.__matmul__, x)))
+    if matrix.format != "csr":  # no cheap row blocks: one task per row of x
+        return np.stack(list(_pool().map(matrix.__matmul__, x)))
+    blocks = _row_blocks(matrix)
+    out = np.empty((len(x), matrix.shape[0]), dtype=np.result_type(matrix.dtype, x.dtype))
+
+    def product(task):
+        i, lo, hi, block = task
+        out[i, lo:hi] = block @ x[i]
+
+    list(_pool().map(product, [(i, *b) for i in range(len(x)) for b in blocks]))
+    return out
 
 
 def mean_edge_length(positions: np.ndarray, faces: np.ndarray) -> float:

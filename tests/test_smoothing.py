@@ -220,3 +220,25 @@ def test_harmonic_extension_interpolates_the_seen_steps():
     assert np.abs(out2[len(v) :]).max() < 1e-4
     with pytest.raises(ValueError, match="free"):
         HarmonicExtension(len(v), f, free[:-1])
+
+
+@pytest.mark.parametrize("rows", [1, 3])
+def test_threaded_row_products_equal_the_plain_products_bit_for_bit(rows):
+    """The products the CG solves and regularizers use: above THREADED_NNZ they run in
+    row blocks on the thread pool, and every entry is still the same scipy product."""
+    import scipy.sparse as sp
+
+    from mitremesh.geometry import THREADED_NNZ, row_products
+
+    rng = np.random.default_rng(0)
+    n = THREADED_NNZ // 4
+    i, j = rng.integers(0, n, 8 * n), rng.integers(0, n, 8 * n)
+    for dtype in (np.float32, np.float64):
+        a = sp.csr_matrix((rng.random(8 * n).astype(dtype), (i, j)), shape=(n, n))
+        assert a.nnz >= THREADED_NNZ
+        x = rng.random((rows, n)).astype(np.float32)
+        for m in (a, a.T.tocsr(), a.tocsc()):  # cached blocks per matrix; CSC per row
+            ref = np.stack([m @ r for r in x])
+            got = row_products(m, x)
+            assert got.dtype == ref.dtype and np.array_equal(got, ref)
+            assert np.array_equal(row_products(m, x), ref)  # again, from the cached blocks
