@@ -449,18 +449,20 @@ def export_capture_scene(
     Returns:
         ``xml_path``.
 
-    A failure part-way (a full disk, an interrupt) removes the photos and the mesh file
+    A failure part-way (a full disk, an interrupt) removes the photos, masks and mesh file
     this call wrote, so that a scene is either written whole or not at all.
     """
     xml_path = Path(xml_path)
     folder = xml_path.parent
-    images, masks = folder / "images", folder / "masks"
-    for d in (images, masks) if any(v.mask is not None for v in capture.views) else (images,):
+    images = folder / "images"
+    photo_dirs = [images]  # the folders write_photos fills, which must be empty
+    if any(v.mask is not None for v in capture.views):
+        photo_dirs.append(folder / "masks")
+    for d in photo_dirs:
         if d.is_dir() and any(d.iterdir()):
             raise InputError(f"{d}: already holds files; export into an empty folder")
+    made = [d for d in photo_dirs if not d.exists()]
     mesh_file = f"{xml_path.stem}_mesh.ply"
-    # what was there before, so that a failed export removes what it wrote and only that
-    before = {d: set(d.iterdir()) if d.is_dir() else None for d in (images, masks)}
     new_mesh = None if (folder / mesh_file).exists() else folder / mesh_file
     try:
         ids = sensor_ids([v.name for v in capture.views])
@@ -483,21 +485,21 @@ def export_capture_scene(
         )
         write_text_atomic(xml_path, xml)
     except BaseException:
-        _remove_new(before, new_mesh)
+        _remove_written(photo_dirs, made, new_mesh)
         raise
     return xml_path
 
 
-def _remove_new(before: dict, new_file: Path | None) -> None:
-    """Undo a failed export: the folders of ``before`` that it made, the files it added
-    to those that were there (``before[folder]``: their entries then), and ``new_file``."""
+def _remove_written(photo_dirs: list[Path], made: list[Path], new_file: Path | None) -> None:
+    """Undo a failed export: the photo folders it ``made`` go, the others (empty before
+    it) are emptied again, and ``new_file`` (the mesh it wrote, if new) is removed."""
     import shutil
 
-    for folder, entries in before.items():
-        if entries is None:
-            shutil.rmtree(folder, ignore_errors=True)
-        elif folder.is_dir():
-            for p in set(folder.iterdir()) - entries:
+    for d in photo_dirs:
+        if d in made:
+            shutil.rmtree(d, ignore_errors=True)
+        elif d.is_dir():
+            for p in d.iterdir():
                 p.unlink(missing_ok=True)
     if new_file is not None:
         new_file.unlink(missing_ok=True)
