@@ -133,12 +133,18 @@ THREADED_NNZ = 200_000
 _POOL: list = []  # the shared thread pool, made on first use
 
 
+def _pool_size() -> int:
+    """Threads of the shared pool: one per core, at most 8."""
+    import os
+
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
 def _pool():
     if not _POOL:
-        import os
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL.append(ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 8))))
+        _POOL.append(ThreadPoolExecutor(max_workers=_pool_size()))
     return _POOL[0]
 
 
@@ -148,7 +154,7 @@ def _row_blocks(matrix: sp.csr_matrix) -> list:
     and never changed in place)."""
     blocks = matrix.__dict__.get("_row_blocks")
     if blocks is None:
-        n = _pool()._max_workers
+        n = _pool_size()
         cuts = np.searchsorted(matrix.indptr, np.linspace(0, matrix.nnz, n + 1)[1:-1])
         bounds = [0, *sorted({int(c) for c in cuts}), matrix.shape[0]]
         blocks = [(lo, hi, matrix[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
