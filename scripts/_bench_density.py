@@ -84,12 +84,12 @@ def timed_refine(cap, init, cfg, train=None):
     return res, renderer, time.perf_counter() - t0
 
 
-def held_out_metrics(renderer, cap, res) -> tuple[dict, dict]:
-    """``render_metrics`` (masked PSNR/SSIM, ...) of the initial and the refined mesh of
-    ``res`` on ``cap``'s held-out views, composited onto the run's background."""
+def held_out_metrics(renderer, cap, res, refined) -> tuple[dict, dict]:
+    """``render_metrics`` (masked PSNR/SSIM, ...) of the initial mesh of ``res`` and of
+    ``refined`` (its mesh with the colours) on ``cap``'s held-out views, composited onto
+    the run's background."""
     bg = res.background
     m0, _ = render_metrics(renderer, cap, res.initial, cap.test_ids, background=bg)
-    refined = res.mesh.with_attrs(["color"])
     m1, _ = render_metrics(renderer, cap, refined, cap.test_ids, background=bg)
     return m0, m1
 
@@ -187,8 +187,8 @@ def real_row(path: Path, downscale: float, steps: int) -> dict:
     cfg = config.preset("dtu")
     cfg.iterations, cfg.checkpoint_every = steps, 0
     res, renderer, seconds = timed_refine(cap, init, cfg)
-    m0, m1 = held_out_metrics(renderer, cap, res)
     refined = res.mesh.with_attrs(["color"])
+    m0, m1 = held_out_metrics(renderer, cap, res, refined)
     cam = cap.views[0].camera
     row = {
         "resolution": f"{cam.width}x{cam.height}",

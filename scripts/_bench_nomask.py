@@ -44,8 +44,8 @@ def run_pair(cap, init, steps: int, label: str) -> dict:
         cfg = config.preset("synthetic")
         cfg.iterations, cfg.checkpoint_every = steps, 0
         res, renderer, seconds = timed_refine(cap, init, cfg, train=train)
-        m0, m1 = held_out_metrics(renderer, cap, res)
         refined = res.mesh.with_attrs(["color"])
+        m0, m1 = held_out_metrics(renderer, cap, res, refined)
         row[f"{tag}_psnr_init"] = m0["psnr_masked"]
         row[f"{tag}_psnr_refined"] = m1["psnr_masked"]
         row[f"{tag}_psnr_gain_db"] = m1["psnr_masked"] - m0["psnr_masked"]
