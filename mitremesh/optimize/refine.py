@@ -538,8 +538,7 @@ def _commit(run: _Run, d_pos: np.ndarray, d_col: np.ndarray, terms: dict) -> Non
     run.opt.advance()
     with run.timer("optimizer"):
         if cfg.loss.w_reg > 0 and cfg.optimize_positions:
-            scale = run.reg.mean_edge_length(state.positions)
-            r_val, r_grad, _ = run.reg(state.positions, scale, cfg.loss.w_normal_consistency)
+            r_val, r_grad, _ = run.reg(state.positions, None, cfg.loss.w_normal_consistency)
             terms["reg"] = cfg.loss.w_reg * r_val
             d_pos = d_pos + cfg.loss.w_reg * r_grad
         if cfg.optimize_positions:

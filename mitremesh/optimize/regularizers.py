@@ -29,10 +29,16 @@ def laplacian_loss(
         scale: a length (e.g. the mean edge length) that makes the loss scale-free.
         lap_t: ``lap.T`` as CSR, when cached (a CSR product is faster than a CSC one).
     """
-    n = max(positions.shape[0], 1)
-    lv = lap @ positions
+    value, grad = _laplacian_rows(np.ascontiguousarray(positions.T), lap, scale, lap_t)
+    return value, np.ascontiguousarray(grad.T)
+
+
+def _laplacian_rows(p: np.ndarray, lap, scale: float, lap_t=None):
+    """:func:`laplacian_loss` on (3, V) coordinates, one row per axis: (value, (3, V))."""
+    n = max(p.shape[1], 1)
+    lv = row_products(lap, p)
     value = float((lv * lv).sum(dtype=np.float64) / (n * scale**2))
-    grad = (lap.T if lap_t is None else lap_t) @ lv
+    grad = row_products(lap.T.tocsr() if lap_t is None else lap_t, lv)
     grad *= 2.0 / (n * scale**2)
     return value, grad
 
@@ -90,7 +96,14 @@ def normal_consistency_loss(
     (3, F) arrays, one row per coordinate: on row-major (F, 3) arrays the element-wise
     passes, not the sparse products, cost most of the time.
     """
-    p = np.ascontiguousarray(positions.T)  # (3, V)
+    value, grad = _normal_consistency_rows(
+        np.ascontiguousarray(positions.T), faces, adj_mean, adj_mean_t, scatter
+    )
+    return value, np.ascontiguousarray(grad.T)
+
+
+def _normal_consistency_rows(p: np.ndarray, faces, adj_mean, adj_mean_t=None, scatter=None):
+    """:func:`normal_consistency_loss` on (3, V) coordinates: (value, (3, V) gradient)."""
     f0, f1, f2 = np.ascontiguousarray(faces.T)
     v0 = np.take(p, f0, axis=1)  # (np.take: 5x faster than p[:, f0] for this shape)
     e1, e2 = np.take(p, f1, axis=1) - v0, np.take(p, f2, axis=1) - v0
@@ -113,9 +126,9 @@ def normal_consistency_loss(
     g2 = _cross(gn, e1)
     corners = np.concatenate([g1, g2, -(g1 + g2)], axis=1)  # (3, 3F)
     if scatter is not None:
-        return value, np.ascontiguousarray(row_products(scatter, corners).T)
+        return value, row_products(scatter, corners)
     idx = np.concatenate([f1, f2, f0])
-    return value, scatter_add(idx, corners.T, len(positions))
+    return value, np.ascontiguousarray(scatter_add(idx, corners.T, p.shape[1]).T)
 
 
 class Regularizer:
@@ -125,9 +138,10 @@ class Regularizer:
     it already (one table serves every topology-dependent operator of a step).
 
     The losses run in ``dtype`` (float32 by default) on positions taken relative to their
-    centroid: every pass is bound by memory traffic, which float32 halves, and a
-    regularizer's gradient needs no more digits (311k vertices: 0.35 -> 0.2 s a step).
-    Values and gradients are returned as float64.
+    centroid, as one (3, V) array of coordinate rows that every term reads: the passes are
+    bound by memory traffic, which float32 halves, and a regularizer's gradient needs no
+    more digits (311k vertices: 0.35 -> 0.2 s a step). Values and gradients are returned
+    as float64.
     """
 
     def __init__(
@@ -142,6 +156,7 @@ class Regularizer:
         if table is None:
             table = edge_table(np.asarray(faces, dtype=np.int64), num_vertices)
         self.edges = table.edges  # (E, 2)
+        self._edge_rows = np.ascontiguousarray(self.edges.T)  # (2, E)
         self.lap = uniform_laplacian(num_vertices, faces, self.edges).astype(dtype)
         self.lap_t = self.lap.T.tocsr()
         self.adj_mean = face_adjacency_mean(faces, table).astype(dtype)
@@ -151,19 +166,35 @@ class Regularizer:
     def mean_edge_length(self, positions: np.ndarray) -> float:
         return float(edge_lengths(positions, self.edges).mean())
 
-    def __call__(self, positions: np.ndarray, scale: float, w_nc: float = 1.0):
-        """Sum of the Laplacian and (weighted) normal-consistency losses, and gradient."""
+    def _rows(self, positions: np.ndarray) -> np.ndarray:
+        """(3, V) centred coordinates in ``dtype``: one strided pass over (V, 3)."""
         p = np.asarray(positions, dtype=np.float64)
-        p = (p - p.mean(axis=0)).astype(self.dtype)  # (V, 3), centred: float32 keeps digits
-        v1, g1 = laplacian_loss(p, self.lap, scale, self.lap_t)
-        if w_nc <= 0:
-            return v1, g1.astype(np.float64), {"laplacian": v1, "normal_consistency": 0.0}
-        v2, g2 = normal_consistency_loss(
-            p, self.faces, self.adj_mean, self.adj_mean_t, self.scatter
-        )
-        grad = g1.astype(np.float64)
-        grad += w_nc * g2
-        return v1 + w_nc * v2, grad, {"laplacian": v1, "normal_consistency": v2}
+        out = np.empty((3, len(p)), self.dtype)
+        np.subtract(p.T, p.mean(axis=0)[:, None], out=out, casting="same_kind")
+        return out
+
+    def __call__(self, positions: np.ndarray, scale: float | None = None, w_nc: float = 1.0):
+        """Sum of the Laplacian and (weighted) normal-consistency losses, and gradient.
+
+        ``scale`` makes the Laplacian term scale-free; None takes the mean edge length of
+        ``positions`` (in ``dtype``, from the same coordinate rows).
+        """
+        p = self._rows(positions)
+        if scale is None:
+            e0, e1 = self._edge_rows
+            d = np.take(p, e0, axis=1)
+            d -= np.take(p, e1, axis=1)
+            scale = float(np.sqrt((d * d).sum(axis=0)).mean(dtype=np.float64))
+        v1, g = _laplacian_rows(p, self.lap, scale, self.lap_t)
+        g = g.astype(np.float64)
+        v2 = 0.0
+        if w_nc > 0:
+            v2, g2 = _normal_consistency_rows(
+                p, self.faces, self.adj_mean, self.adj_mean_t, self.scatter
+            )
+            g += w_nc * g2
+        parts = {"laplacian": v1, "normal_consistency": v2}
+        return v1 + w_nc * v2, np.ascontiguousarray(g.T), parts
 
 
 __all__ = [
