@@ -137,20 +137,27 @@ class AdaptiveOptimizer:
         g = self._finite(g, "positions")
         if smoother is not None and cfg.smooth_gradient:
             g = smoother.solve(g, tol=GRADIENT_TOL)
+        # In place where an expression's temporaries would be (V, 3) (same values); g is
+        # this step's own array (grad * unit above).
         if t > 1 and cfg.clip > 0:
-            lim = cfg.clip * np.abs(m1 / (1 - b1 ** (t - 1)))
+            lim = np.divide(m1, 1 - b1 ** (t - 1))
+            np.abs(lim, out=lim)
+            lim *= cfg.clip
             # A component that has had no gradient yet (lim == 0) must not stay frozen.
-            g = np.where(lim > 0, np.clip(g, -lim, lim), g)
-        m1[:] = b1 * m1 + (1 - b1) * g
-        m2[:] = b2 * m2 + (1 - b2) * np.einsum("ij,ij->i", g, g)[:, None]
+            np.clip(g, -lim, lim, out=g, where=lim > 0)
+        m1 *= b1
+        m1 += (1 - b1) * g
+        m2 *= b2
+        m2 += (1 - b2) * np.einsum("ij,ij->i", g, g)[:, None]
         m1h = m1 / (1 - b1**t)
-        m2h = m2 / (1 - b2**t)
-        rms = np.sqrt(m2h)
+        rms = m2 / (1 - b2**t)
+        np.sqrt(rms, out=rms)
         median_rms = float(np.median(rms))
         floor = cfg.step_floor * median_rms if cfg.step_floor > 0 else 0.0
         velocity = m1h / (rms + max(floor, 1e-8))
         nu[:] = np.sqrt(np.einsum("ij,ij->i", velocity, velocity))[:, None]
-        step = mesh.attrs["ref_len"] * velocity
+        velocity *= mesh.attrs["ref_len"]
+        step = velocity
         if smoother is not None:
             prev = mesh.attrs.get(STEP_PREV)
             warm = prev if prev is not None and prev.any() else None
@@ -188,11 +195,23 @@ class AdaptiveOptimizer:
         t = self.step_count
         m1, m2 = mesh.attrs["c_m1"], mesh.attrs["c_m2"]
         grad = self._finite(grad, "colors")
-        m1[:] = b1 * m1 + (1 - b1) * grad
-        m2[:] = b2 * m2 + (1 - b2) * grad * grad
-        upd = (m1 / (1 - b1**t)) / (np.sqrt(m2 / (1 - b2**t)) + 1e-8)
+        # In place, in the order of the textbook expressions (same values): at 307k
+        # vertices the temporaries of those expressions cost more than the arithmetic.
+        m1 *= b1
+        m1 += (1 - b1) * grad
+        m2 *= b2
+        sq = (1 - b2) * grad
+        sq *= grad
+        m2 += sq
+        den = np.divide(m2, 1 - b2**t, out=sq)
+        np.sqrt(den, out=den)
+        den += 1e-8
+        upd = m1 / (1 - b1**t)
+        upd /= den
+        upd *= self.cfg.color_lr * self.decay()
         c = mesh.attrs["color"]
-        c[:] = np.clip(c - self.cfg.color_lr * self.decay() * upd, 0.0, 1.0)
+        np.subtract(c, upd, out=upd)
+        np.clip(upd, 0.0, 1.0, out=c)
 
     def advance(self) -> None:
         """Start a new step (call once per iteration before step_positions/step_colors)."""
