@@ -23,6 +23,11 @@ SILHOUETTE_SAMPLING = ("stratified", "independent")
 # Seed offset of the silhouette pass so that it decorrelates from the interior pass.
 _SILHOUETTE_SEED = 0x6A09E667
 _CLASSES: dict[str, type] = {}
+#: How far outside its face's current triangle (in barycentrics) the hit of a lagging BVH
+#: may move and still follow the face (see ``_follow_faces``).
+LAG_BARYCENTRIC_TOL = 0.5
+#: Faces a hit of a lagging BVH may walk across to reach the one the ray hits now.
+LAG_WALK_STEPS = 2
 
 
 @backend.plugin("integrator", "vcolor_projective")
@@ -61,6 +66,64 @@ def _define_class() -> type:  # noqa: C901 - one class body
     PSIntegrator = mi.ad.integrators.common.PSIntegrator  # noqa: N806
     # Rays need the barycentrics (attribute lookup) and the shading frame (normal).
     flags = mi.RayFlags.Minimal | mi.RayFlags.UV | mi.RayFlags.ShadingFrame
+
+    def _plane_hit(mesh, face, ray, active):
+        """(u, v, t) of ``ray`` against the current plane of ``face`` (Möller–Trumbore;
+        u, v the barycentrics of the face's 2nd and 3rd vertex, as Mitsuba's prim_uv)."""
+        fi = mesh.face_indices(face, active)
+        p0, p1, p2 = (mesh.vertex_position(fi[k], active) for k in range(3))
+        e1, e2 = p1 - p0, p2 - p0
+        pv = dr.cross(ray.d, e2)
+        inv = dr.rcp(dr.dot(e1, pv))
+        tv = ray.o - p0
+        qv = dr.cross(tv, e1)
+        return dr.dot(tv, pv) * inv, dr.dot(ray.d, qv) * inv, dr.dot(e2, qv) * inv
+
+    def _outside(u, v):
+        """How far (u, v) lies outside its triangle (the most negative barycentric, >= 0)
+        and the half-edge (0, 1, 2: corner i to i + 1) it lies beyond."""
+        b0 = 1.0 - u - v
+        side = dr.select(b0 < u, mi.UInt32(1), mi.UInt32(2))  # b0 < 0: beyond 1 -> 2
+        low = dr.minimum(b0, u)
+        side = dr.select(v < low, mi.UInt32(0), side)  # v < 0: beyond 0 -> 1
+        return dr.maximum(-dr.minimum(low, v), 0.0), side
+
+    def _follow_faces(lagging, ray, hits):
+        """Move the hits of a lagging BVH onto the mesh's current triangles, in place;
+        returns the mask of the hits that followed.
+
+        ``lagging``: (mesh, offset, across) while the BVH lags the positions by up to
+        ``offset`` (``MeshScene.update``; ``across``: the face across each half-edge).
+        The BVH finds the face each ray hit where the triangles were at its build. The ray
+        is intersected with that face's current plane (Möller–Trumbore, which Mitsuba also
+        does for the derivatives); a point outside the face moves on to the face across
+        the edge it lies beyond, when the ray's point on that face's plane lies nearer to
+        it (at most ``LAG_WALK_STEPS`` faces). A hit still more than
+        ``LAG_BARYCENTRIC_TOL`` (in barycentrics) outside its face, where the mesh has
+        moved across a ray that grazes it, stays where the BVH put it, on the current
+        vertices, and loses its derivatives.
+        """
+        mesh, _, across = lagging
+        with dr.suspend_grad():
+            hit = hits.is_valid()
+            u, v, t = _plane_hit(mesh, hits.prim_index, ray, hit)
+            face = hits.prim_index
+            out, side = _outside(u, v)
+            for _ in range(LAG_WALK_STEPS):  # onto the face across the edge it crossed
+                walk = hit & (out > 0)
+                face2 = dr.gather(mi.UInt32, across, face * 3 + side, walk)
+                walk &= face2 != face
+                u2, v2, t2 = _plane_hit(mesh, face2, ray, walk)
+                out2, side2 = _outside(u2, v2)
+                walk &= (out2 < out) & (t2 > 0)
+                face = dr.select(walk, face2, face)
+                u, v, t = dr.select(walk, u2, u), dr.select(walk, v2, v), dr.select(walk, t2, t)
+                out, side = dr.select(walk, out2, out), dr.select(walk, side2, side)
+            on = hit & (out <= LAG_BARYCENTRIC_TOL) & (t > 0) & dr.isfinite(t)
+            hits.prim_index = dr.select(on, face, hits.prim_index)
+            hits.prim_uv = dr.select(on, mi.Point2f(u, v), hits.prim_uv)
+            hits.t = dr.select(on, t, hits.t)
+            return on
 
     class VColorProjectiveIntegrator(PSIntegrator):
         r"""
@@ -216,13 +279,18 @@ def _define_class() -> type:  # noqa: C901 - one class body
             out.extend(dr.select(hit, n[i], 0.0) for i in range(3))
             return out
 
-        def trace_interior(self, scene, sensor, seed, spp: int, attached: bool, hits=None):
+        def trace_interior(
+            self, scene, sensor, seed, spp: int, attached: bool, hits=None, lagging=None
+        ):
             """Shade one ray per sample; samples of a pixel are contiguous.
 
             Args:
                 hits: the ``PreliminaryIntersection3f`` of an earlier call with the same
                     scene geometry, sensor, seed and spp; reusing it skips the ray cast
                     (the surface interaction is re-attached to the vertex positions).
+                lagging: (mesh, offset, across) when the BVH lags the mesh's positions
+                    (``MeshScene.update``): the hits move onto the current triangles
+                    (``_follow_faces``).
 
             Returns:
                 (values, pixel, hits): 8 Float of width H*W*spp, their pixel index
@@ -235,9 +303,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 pixel = mi.UInt32(dr.floor(pos.y)) * width + mi.UInt32(dr.floor(pos.x))
                 if hits is None:
                     hits = scene.ray_intersect_preliminary(ray, coherent=True)
+                on = None if lagging is None else _follow_faces(lagging, ray, hits)
             with dr.resume_grad(when=attached):
                 si = hits.compute_surface_interaction(ray, flags)
                 values = self.shade(si, mi.Bool(True), sensor)
+            if attached and on is not None:
+                values = [dr.select(on, v, dr.detach(v)) for v in values]
             return values, pixel, hits
 
         def sample_silhouette(
@@ -266,7 +337,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
             )
             if points is None:
                 return None
-            ss, count = points
+            ss, count, p_bvh = points
             film_size = sensor.film().crop_size()
             npix = int(film_size[0]) * int(film_size[1])
             with dr.suspend_grad():
@@ -274,9 +345,15 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 valid = ss.is_valid() & (ss.pdf > 0)
                 jac = self.proj_detail.sensor_jacobian(sensor, ss)
 
-                # Unoccluded from the sensor and inside the frustum?
-                back = mi.SilhouetteSample3f(ss)
-                back.d = -ss.d
+                # Unoccluded from the sensor and inside the frustum? The visibility rays
+                # start from the point on the positions of the BVH's triangles (which
+                # may lag the mesh, MeshScene.update): against the triangles around it
+                # there, the point is on the silhouette as it is here.
+                vis = mi.SilhouetteSample3f(ss)
+                vis.p = p_bvh
+                vis.d = dr.normalize(p_bvh - origin)
+                back = mi.SilhouetteSample3f(vis)
+                back.d = -vis.d
                 ray_vis = back.spawn_ray()
                 ray_vis.maxt = dr.norm(origin - ray_vis.o) * (1.0 - mi.math.ShadowEpsilon)
                 valid &= ~scene.ray_test(ray_vis, valid)
@@ -286,7 +363,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 valid &= ds.pdf != 0
 
                 # Background: continue the camera ray past the silhouette point.
-                si_bg = scene.ray_intersect(ss.spawn_ray(), flags, False, valid)
+                si_bg = scene.ray_intersect(vis.spawn_ray(), flags, False, valid)
                 bg = self.shade(si_bg, valid, sensor)
                 # Foreground: the silhouette point itself.
                 pi = dr.zeros(mi.PreliminaryIntersection3f)
@@ -314,8 +391,11 @@ def _define_class() -> type:  # noqa: C901 - one class body
             return delta, weight, pixel, motion, valid
 
         # ----------------------------------------------------- eight-channel passes
-        def render_channels(self, scene, sensor, seed=0, spp: int = 1):
+        def render_channels(self, scene, sensor, seed=0, spp: int = 1, lagging=None):
             """Primal image (box filter assumed).
+
+            ``lagging``: (mesh, offset, across) when the scene's BVH lags the mesh's
+            positions (see ``trace_interior``).
 
             Returns:
                 (images, hits): 8 Float of width H*W, and the preliminary intersections
@@ -323,7 +403,9 @@ def _define_class() -> type:  # noqa: C901 - one class body
             """
             self._check_differentiable(sensor)
             with dr.suspend_grad():
-                values, _, hits = self.trace_interior(scene, sensor, seed, spp, attached=False)
+                values, _, hits = self.trace_interior(
+                    scene, sensor, seed, spp, attached=False, lagging=lagging
+                )
                 if spp > 1:
                     # One kernel traces and shades all channels; the per-channel block
                     # sums then read evaluated samples (otherwise each sum re-traces).
@@ -342,6 +424,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
             px_per_rad=None,
             hits=None,
             edges=None,
+            lagging=None,
         ):
             """Accumulate parameter gradients for image gradients ``grads``.
 
@@ -353,6 +436,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 px_per_rad: when given, ``spp_sil`` counts silhouette samples per pixel
                     of silhouette length instead of per image pixel (see
                     ``sample_silhouette``); the focal length in pixels.
+                lagging: see ``trace_interior``.
 
             The AD graph between the scene parameters and the mesh buffers (e.g. vertex
             normals) is kept, so several views can be differentiated per scene update.
@@ -366,7 +450,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
             outputs = []
             if spp > 0:
                 values, pixel, _ = self.trace_interior(
-                    scene, sensor, seed, spp, attached=True, hits=hits
+                    scene, sensor, seed, spp, attached=True, hits=hits, lagging=lagging
                 )
                 with dr.resume_grad():
                     loss = None

@@ -161,7 +161,7 @@ class MeshRenderer:
         spp = int(spp or self.cfg.spp)
         cam = self.cameras[v]
         imgs, hits = self.integrator.render_channels(
-            self._scene.scene, self._sensors[v], seed=int(seed), spp=spp
+            self._scene.scene, self._sensors[v], seed=int(seed), spp=spp, lagging=self._scene.lag
         )
         wanted = sorted({i for c in channels for i in CHANNEL_SLICES[c]})
         keep = self._scene.requires_grad
@@ -226,7 +226,8 @@ class MeshRenderer:
             sil_seed=sil_seed,
             px_per_rad=cam.fx,
             hits=hits,
-            edges=(self._scene.scene.shapes()[0], self._scene.positions_var, self._scene.edges),
+            edges=self._scene.edge_source(),
+            lagging=self._scene.lag,
         )
         dr.eval([dr.grad(v) for v in self._scene.grad_vars()])  # sync
 

@@ -7,6 +7,15 @@ vertices sit on the first real vertex and are referenced by no real face; paddin
 ray can hit and which have no silhouette length. Updates go through ``mi.traverse`` and
 ``params.update()`` with the key strings of :mod:`mitremesh.backend.keys`.
 
+A refinement step moves the vertices by a small fraction of a pixel, and rebuilding the
+BVH for each step costs about as much as rendering its four views once the mesh has a few
+hundred thousand faces. With ``MeshScene.bvh_slack`` > 0 (``RenderConfig.bvh_slack_pixels``
+in refinement) the BVH of the last build serves until a vertex has moved farther than the
+slack: the BVH finds the face a ray hit there, the ray is intersected with that face's
+current plane and, where that point has left the face, with the faces across the edges
+it crossed (``integrator._follow_faces``), and silhouette visibility is traced from the
+silhouette points on the BVH's positions.
+
 The sink lies far outside the mesh (:data:`SINK_DISTANCE` bounding-box diagonals), which
 halves the time of the BVH rebuild of every update. Mitsuba 3.9.1 builds Embree scenes at
 ``RTC_BUILD_QUALITY_HIGH`` with no option to change it; that builder searches spatial
@@ -144,6 +153,18 @@ def silhouette_edge_table(faces: np.ndarray, table: EdgeTable | None = None) -> 
     return rows
 
 
+def face_across(table: EdgeTable, face_capacity: int) -> np.ndarray:
+    """(face_capacity * 3,) uint32: the face across half-edge ``3 f + i`` (corner i to
+    i + 1 of face f) of a manifold edge, else f itself (boundary, non-manifold and padding
+    faces)."""
+    out = (np.arange(3 * face_capacity, dtype=np.int64) // 3).astype(np.uint32)
+    two = table.count == 2
+    h0, h1 = table.halves[two, 0], table.halves[two, 1]
+    out[h0] = h1 // 3
+    out[h1] = h0 // 3
+    return out
+
+
 def to_drjit(cls, array: np.ndarray, dtype) -> object:
     """Copy ``array`` (flattened, as ``dtype``) into a 64-byte aligned buffer and wrap it
     as the Dr.Jit type ``cls``.
@@ -254,6 +275,7 @@ class MeshScene:
         self.face_capacity = 0
         self.requires_grad = False
         self.edges = None  # 5 UInt32 rows of silhouette_edge_table, see update()
+        self.across = None  # (Fc*3,) UInt32 face across each half-edge, see face_across()
         self.edge_capacity = 0
         self._edge_key: tuple | None = None
         self._faces: np.ndarray | None = None  # (F, 3) faces of the last update
@@ -266,6 +288,16 @@ class MeshScene:
         #: the AD leaf of vertex normals the mesh renders with, None without gradients
         #: (_detach_normals)
         self._normals: tuple | None = None
+        #: how far (world units) a vertex may move from where the BVH was last built
+        #: before an update builds it again; 0 builds it on every update (see update())
+        self.bvh_slack = 0.0
+        #: BVH builds, and updates that kept the BVH, since construction
+        self.bvh_builds = 0
+        self.bvh_kept = 0
+        #: the farthest a vertex is from where the BVH was built (0 right after a build)
+        self.bvh_offset = 0.0
+        self._bvh_at: np.ndarray | None = None  # (V, 3) positions of the last build
+        self._bvh_buffer = None  # the positions buffer Embree was built from (kept alive)
 
     def _build(self, vertex_capacity: int, face_capacity: int) -> None:
         mi = self.mi
@@ -287,7 +319,15 @@ class MeshScene:
         requires_grad: bool = True,
         table: EdgeTable | None = None,
     ) -> None:
-        """Replace the mesh (any V, F); rebuilds the BVH.
+        """Replace the mesh (any V, F); rebuilds the BVH, or with ``bvh_slack`` > 0 keeps it.
+
+        A differentiable update of the last differentiable update's topology that moves
+        no vertex farther than ``bvh_slack`` from where the BVH was last built keeps the
+        BVH (:meth:`_move`; Mitsuba's update rebuilds it from scratch: at 615k faces 0.14 s
+        of a 0.54 s refinement step). The renders then follow the moved faces
+        (``lag``, ``edge_source``; the integrator's ``lagging`` argument); where the mesh
+        has moved across a ray, within ``bvh_slack`` of a visibility boundary, they show
+        the boundary where the BVH has it.
 
         Args:
             positions: (V, 3) float; faces: (F, 3) int; colors: (V, 3) in [0, 1] or None.
@@ -318,6 +358,10 @@ class MeshScene:
         if (vcap, fcap) != (self.vertex_capacity, self.face_capacity):
             log.debug("mesh capacity -> %d vertices, %d faces", vcap, fcap)
         same_topology = known and (vcap, fcap) == (self.vertex_capacity, self.face_capacity)
+        lag = requires_grad and self.requires_grad and same_topology  # a refinement step
+        if lag and self._bvh_holds(positions):
+            self._move(positions, colors, requires_grad)
+            return
         pos, fac, col = pad_mesh(positions, None if same_topology else faces, colors, vcap, fcap)
         p = self.params
         p[self._k_pos] = to_drjit(mi.Float, pos, np.float32)
@@ -331,15 +375,95 @@ class MeshScene:
         # record its normals' computation (redone in _flush_normals, once a step).
         # Measured at 307k vertices: one 3F-wide kernel, ~0.15 s of each update.
         p.update()
+        self.bvh_builds += 1
+        self.bvh_offset = 0.0
+        self._bvh_at = positions.copy() if self.bvh_slack > 0 else None
+        self._bvh_buffer = dr.detach(self._get(self._k_pos))  # the memory Embree points to
         if requires_grad:
-            dr.enable_grad(p[self._k_pos])
-            dr.enable_grad(p[self._k_color])
+            dr.enable_grad(self._get(self._k_pos))
+            dr.enable_grad(self._get(self._k_color))
         self._detach_normals(requires_grad)
         self.n_vertices, self.n_faces = n_v, n_f
         self.vertex_capacity, self.face_capacity = vcap, fcap
         self.requires_grad = requires_grad
         if requires_grad:
             self._update_edges(faces, table)
+
+    def _get(self, key: str):
+        """The mesh's member behind ``key`` (without SceneParameters' change tracking)."""
+        ref, value_type, node, _ = self.params.properties[key]
+        return self.params.get_property(ref, value_type, node)
+
+    def _put(self, key: str, value) -> None:
+        """Write ``value`` into the mesh's member behind ``key`` without marking it dirty:
+        the next ``params.update()`` does not see it (no BVH build, no normals)."""
+        ref, value_type, _, _ = self.params.properties[key]
+        self.params.set_property(ref, value_type, value)
+
+    @property
+    def lag(self) -> tuple | None:
+        """(mesh shape, ``bvh_offset``, ``across``) while the BVH lags the positions,
+        else None (the integrator's ``lagging`` argument)."""
+        if not self.bvh_offset > 0:
+            return None
+        return self.scene.shapes()[0], self.bvh_offset, self.across
+
+    def edge_source(self) -> tuple:
+        """The ``edges`` argument of the integrator's silhouette sampling: (mesh, positions,
+        edge table rows), and the positions the BVH was built from while it lags them."""
+        out = (self.scene.shapes()[0], self.positions_var, self.edges)
+        return out + (self._bvh_buffer,) if self.bvh_offset > 0 else out
+
+    def bvh_anchor(self, faces: np.ndarray) -> np.ndarray | None:
+        """The (V, 3) positions the BVH was built from, when the next differentiable
+        update of ``faces`` may keep it (:meth:`update`), else None. A checkpoint keeps
+        them, and a resumed run builds its BVH there (``set_mesh`` of these positions)
+        so that its next step renders as the interrupted run's would have."""
+        if self._bvh_at is None or not self.requires_grad or self._faces is None:
+            return None
+        if self._faces.shape != np.shape(faces) or not np.array_equal(self._faces, faces):
+            return None
+        return self._bvh_at
+
+    def _bvh_holds(self, positions: np.ndarray) -> bool:
+        """Whether the BVH of the last build still serves ``positions`` (same topology):
+        no vertex is farther than ``bvh_slack`` from where the BVH was built."""
+        at = self._bvh_at
+        if not self.bvh_slack > 0 or at is None or at.shape != positions.shape:
+            return False
+        d = positions - at
+        offset = math.sqrt(float(np.einsum("ij,ij->i", d, d).max()))
+        if offset > self.bvh_slack:
+            return False
+        self.bvh_offset = offset
+        return True
+
+    def _move(self, positions: np.ndarray, colors: np.ndarray, requires_grad: bool) -> None:
+        """A same-topology update that keeps the BVH of the last build (see :meth:`update`).
+
+        The mesh gets the new positions, colours and vertex normals (those of Mitsuba's
+        update, :func:`mesh_vertex_normals`) without Mitsuba's update, which would build
+        the BVH again. Embree keeps its own copy of the triangles of the last build, so
+        rays find the faces they hit there; Mitsuba then places each hit on its face's
+        current vertices, and with the positions differentiated recomputes the hit's
+        derivatives on them (``Mesh::compute_surface_interaction``).
+        """
+        import drjit as dr
+
+        mi = self.mi
+        pos, _, col = pad_mesh(positions, None, colors, self.vertex_capacity, self.face_capacity)
+        pos_var = to_drjit(mi.Float, pos, np.float32)
+        col_var = to_drjit(mi.Float, col, np.float32)
+        normals = mesh_vertex_normals(mi, pos_var, self._get(self._k_faces), self.vertex_capacity)
+        dr.eval(normals)
+        if requires_grad:
+            dr.enable_grad(pos_var)
+            dr.enable_grad(col_var)
+        self._put(self._k_pos, pos_var)
+        self._put(self._k_color, col_var)
+        self._put(self._k_normals, normals)
+        self._detach_normals(requires_grad)
+        self.bvh_kept += 1
 
     def _detach_normals(self, requires_grad: bool) -> None:
         """Let the mesh render with a copy of its vertex normals that is an AD leaf.
@@ -360,12 +484,10 @@ class MeshScene:
         self._normals = None
         if not requires_grad:
             return
-        p = self.params
-        ref, value_type, node, _ = p.properties[self._k_normals]  # as SceneParameters does
-        buffer = p.get_property(ref, value_type, node)  # a view of the mesh's member
+        buffer = self._get(self._k_normals)  # a view of the mesh's member
         leaf = dr.detach(type(buffer)(buffer))  # a handle of its own
         dr.enable_grad(leaf)
-        p.set_property(ref, value_type, leaf)
+        self._put(self._k_normals, leaf)
         self._normals = leaf
 
     def _flush_normals(self) -> None:
@@ -377,7 +499,7 @@ class MeshScene:
         leaf = self._normals
         with dr.resume_grad():
             attached = mesh_vertex_normals(
-                self.mi, self.positions_var, self.params[self._k_faces], self.vertex_capacity
+                self.mi, self.positions_var, self._get(self._k_faces), self.vertex_capacity
             )
             dr.set_grad(attached, dr.grad(leaf))
             dr.enqueue(dr.ADMode.Backward, attached)
@@ -399,7 +521,10 @@ class MeshScene:
         if self._edge_key is not None and self._edge_key[0] == key:
             if np.array_equal(self._edge_key[1], faces):
                 return
+        if table is None:
+            table = edge_table(np.asarray(faces, dtype=np.int64), self.vertex_capacity)
         rows = silhouette_edge_table(faces, table)
+        self.across = to_drjit(mi.UInt32, face_across(table, self.face_capacity), np.uint32)
         ecap = choose_capacity(rows.shape[1], self.edge_capacity or None, self.growth)
         table = np.empty((5, ecap), np.uint32)
         table[:4] = self.vertex_capacity - 1
@@ -418,20 +543,20 @@ class MeshScene:
             raise ValueError(f"colors: expected shape ({self.n_vertices}, 3), got {colors.shape}")
         col = np.zeros((self.vertex_capacity, 3), np.float32)
         col[: self.n_vertices] = colors
-        self.params[self._k_color] = to_drjit(self.mi.Float, col, np.float32)
+        var = to_drjit(self.mi.Float, col, np.float32)
         if self.requires_grad:
-            dr.enable_grad(self.params[self._k_color])
-        self.params.update()
+            dr.enable_grad(var)
+        self._put(self._k_color, var)  # Mitsuba's update has nothing to redo for colours
 
     @property
     def positions_var(self):
         """The (Vc*3,) Dr.Jit buffer of vertex positions (AD leaf when requires_grad)."""
-        return self.params[self._k_pos]
+        return self._get(self._k_pos)
 
     @property
     def colors_var(self):
         """The (Vc*3,) Dr.Jit buffer of vertex colours (AD leaf when requires_grad)."""
-        return self.params[self._k_color]
+        return self._get(self._k_color)
 
     def gradients(self, reset: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Accumulated (V, 3) dL/dpositions and (V, 3) dL/dcolors as float64 numpy."""

@@ -70,7 +70,7 @@ def edge_distribution(sensor, edges):
     import drjit as dr
     import mitsuba as mi
 
-    _, pos, rows = edges
+    pos, rows = edges[1], edges[2]
     vp = dr.slice(sensor.world_transform() @ mi.Point3f(0.0))
     vp = mi.Point3f(*[dr.opaque(mi.Float, float(vp[i])) for i in range(3)])
     with dr.suspend_grad():
@@ -96,7 +96,8 @@ def edge_distribution(sensor, edges):
 
 
 def sample_edges(edges, ids, distr, origin, sample, stratified: bool = False):
-    """``mi.SilhouetteSample3f`` on the table edges ``ids`` for 2-D samples ``sample``.
+    """``mi.SilhouetteSample3f`` on the table edges ``ids`` for 2-D samples ``sample``,
+    and the same points on the positions of the BVH (``edges[3]``, see ``sample_points``).
 
     Args:
         stratified: take the position along the edge from the reused first dimension
@@ -105,12 +106,13 @@ def sample_edges(edges, ids, distr, origin, sample, stratified: bool = False):
     import drjit as dr
     import mitsuba as mi
 
-    shape, pos, rows = edges
+    shape, pos, rows = edges[:3]
+    lag = edges[3] if len(edges) > 3 else None
     pos = dr.detach(pos)
     k, t, pmf = _pick(distr, sample, stratified)
     e = dr.gather(mi.UInt32, ids, k)
-    p0 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[0], e))
-    p1 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[1], e))
+    i0, i1 = dr.gather(mi.UInt32, rows[0], e), dr.gather(mi.UInt32, rows[1], e)
+    p0, p1 = dr.gather(mi.Point3f, pos, i0), dr.gather(mi.Point3f, pos, i1)
     q0 = dr.gather(mi.Point3f, pos, dr.gather(mi.UInt32, rows[2], e))
     dedge = dr.gather(mi.UInt32, rows[4], e)
     ss = dr.zeros(mi.SilhouetteSample3f, dr.width(t))
@@ -127,7 +129,9 @@ def sample_edges(edges, ids, distr, origin, sample, stratified: bool = False):
     ss.uv = dr.select(corner == 2, mi.Point2f(0.0, 1.0 - t), uv)
     ss.shape = mi.ShapePtr(shape)
     ss.discontinuity_type = mi.UInt32(int(mi.DiscontinuityFlags.PerimeterType))
-    return ss
+    if lag is None:
+        return ss, ss.p
+    return ss, dr.lerp(dr.gather(mi.Point3f, lag, i0), dr.gather(mi.Point3f, lag, i1), t)
 
 
 def _pick(distr, sample, stratified: bool, active=True):
@@ -172,14 +176,17 @@ def sample_points(
         density: samples per pixel of silhouette length (subtended angle times
             ``px_per_rad``, the focal length in pixels), rounded up to a power of two
             (>= MIN_SAMPLES, <= 64 per image pixel) so that few kernel sizes occur.
-        edges: (mesh shape, its vertex position buffer, its edge table rows) to use the
+        edges: (mesh shape, its vertex position buffer, its edge table rows[, the
+            positions the scene's BVH was built from when it lags the buffer]) to use the
             table instead of Mitsuba's shape API.
         stratified: stratify the samples along the silhouette (module docstring);
             False = independent samples.
 
     Returns:
         None when nothing is differentiated or no silhouette is in view, else
-        (ss, count): the ``mi.SilhouetteSample3f`` (width count) and the sample count.
+        (ss, count, p_bvh): the ``mi.SilhouetteSample3f`` (width count), the sample count
+        and the sample points on the BVH's positions (``ss.p`` when it does not lag),
+        from which visibility is traced consistently with the BVH's triangles.
     """
     import drjit as dr
     import mitsuba as mi
@@ -209,7 +216,8 @@ def sample_points(
         sample = _unit_samples(sampler, count, stratified)
         if edges is not None:
             ids, distr, _ = dists
-            return sample_edges(edges, ids, distr, origin, sample, stratified), count
+            ss, p_bvh = sample_edges(edges, ids, distr, origin, sample, stratified)
+            return ss, count, p_bvh
         parts, shape_distr, _ = dists
         shape_idx, sx, shape_pmf = shape_distr.sample_reuse_pmf(sample.x)
 
@@ -222,6 +230,8 @@ def sample_points(
             return ss
 
         if len(parts) == 1:
-            return sample_part(0, sx, sample.y, shape_pmf, mi.Bool(True)), count
-        funcs = [(lambda *a, _k=k: sample_part(_k, *a)) for k in range(len(parts))]
-        return dr.switch(shape_idx, funcs, sx, sample.y, shape_pmf, mi.Bool(True)), count
+            ss = sample_part(0, sx, sample.y, shape_pmf, mi.Bool(True))
+        else:
+            funcs = [(lambda *a, _k=k: sample_part(_k, *a)) for k in range(len(parts))]
+            ss = dr.switch(shape_idx, funcs, sx, sample.y, shape_pmf, mi.Bool(True))
+        return ss, count, ss.p

@@ -1,0 +1,72 @@
+"""The renderer's lagging BVH (``MeshScene.bvh_slack``): a same-topology update that moves
+no vertex farther than the slack from the last build keeps the BVH; the renders and
+gradients must then be those of the moved mesh."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _render_scenes import camera, sphere, weights
+
+from mitremesh.render.renderer import MeshRenderer
+
+RES = 48
+#: world size of a pixel at the sphere (camera at distance ~3, see _render_scenes.camera)
+PIXEL = 3.0 / (0.5 * RES / np.tan(np.radians(20.0)))
+
+
+def _pair(slack: float, moved: np.ndarray, v, f, c, requires_grad=True):
+    r = MeshRenderer([camera(RES)])
+    r.scene.bvh_slack = slack
+    r.set_mesh(v, f, c)
+    r.set_mesh(moved, f, c, requires_grad=requires_grad)
+    return r
+
+
+def test_lagging_bvh_renders_and_differentiates_the_moved_mesh():
+    v, f, c = sphere(3)
+    moved = v * 1.004 + np.array([0.001, -0.0005, 0.0])  # ~0.05 px
+    fresh, lag = _pair(0.0, moved, v, f, c), _pair(0.25 * PIXEL, moved, v, f, c)
+    assert (fresh.scene.bvh_builds, fresh.scene.bvh_kept) == (2, 0)
+    assert (lag.scene.bvh_builds, lag.scene.bvh_kept) == (1, 1)
+    assert 0 < lag.scene.bvh_offset <= 0.25 * PIXEL
+    a, b = fresh.render(0, seed=3), lag.render(0, seed=3)
+    inside = (a["alpha"] == 1) & (b["alpha"] == 1)
+    assert inside.sum() > 0.5 * (a["alpha"] > 0).sum()
+    for k, tol in (("rgb", 2e-3), ("depth", 1e-4), ("normal", 2e-3)):
+        d = np.abs(a[k] - b[k]).reshape(RES, RES, -1).max(-1)
+        assert d[inside].max() < tol, (k, d[inside].max())
+    # the silhouette moved by a twentieth of a pixel: coverage within that along it
+    assert np.abs(a["alpha"] - b["alpha"]).sum() < 0.2 * (a["alpha"] > 0).sum() ** 0.5 * 4
+    w = weights(RES)
+    grads = []
+    for r in (fresh, lag):
+        r.render(0, seed=3)
+        r.backward(0, w, seed=3)
+        grads.append(r.gradients()[0])
+    g0, g1 = grads
+    cos = float((g0 * g1).sum() / np.linalg.norm(g0) / np.linalg.norm(g1))
+    assert cos > 0.99, cos
+    assert abs(np.linalg.norm(g1) / np.linalg.norm(g0) - 1) < 0.03
+
+
+def test_moving_past_the_slack_rebuilds_the_bvh():
+    v, f, c = sphere(2)
+    r = _pair(0.1 * PIXEL, v + np.array([0.05 * PIXEL, 0, 0]), v, f, c)
+    assert (r.scene.bvh_builds, r.scene.bvh_kept) == (1, 1)
+    r.set_mesh(v + np.array([0.2 * PIXEL, 0, 0]), f, c)  # 0.2 px from the build
+    assert (r.scene.bvh_builds, r.scene.bvh_kept, r.scene.bvh_offset) == (2, 1, 0.0)
+    assert len(r.scene.edge_source()) == 3  # no lagging positions for the silhouettes
+
+
+@pytest.mark.parametrize("change", ["no gradients", "new topology", "no slack"])
+def test_updates_that_rebuild_the_bvh(change):
+    v, f, c = sphere(2)
+    moved = v + np.array([0.01 * PIXEL, 0, 0])
+    r = MeshRenderer([camera(RES)])
+    r.scene.bvh_slack = 0.0 if change == "no slack" else PIXEL
+    r.set_mesh(v, f, c)
+    if change == "new topology":
+        f = f[:, [1, 2, 0]]  # same triangles, other corner order
+    r.set_mesh(moved, f, c, requires_grad=change != "no gradients")
+    assert (r.scene.bvh_builds, r.scene.bvh_kept) == (2, 0)
