@@ -227,6 +227,11 @@ class RenderConfig:
             that size changes do not recompile kernels; 1.0 disables padding (exact sizes).
             Allowed: >= 1.
         normal_space: "world" or "camera" (OpenCV camera axes) for the rendered normals.
+        bvh_slack_pixels: during refinement the BVH is rebuilt only once a vertex has moved
+            this many pixels (at the initial mesh's depth) from where it was built; in
+            between, the hits move onto their faces' current triangles and the silhouette
+            visibility is traced on the BVH's positions (``MeshScene.update``). 0 = a
+            rebuild every step. Allowed: >= 0.
     """
 
     variant: str | None = None
@@ -236,9 +241,11 @@ class RenderConfig:
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     capacity_growth: float = 1.25
     normal_space: Literal["world", "camera"] = "world"
+    bvh_slack_pixels: float = 0.1
 
     RANGES: ClassVar[dict[str, str]] = {
         "spp": ">= 1",
+        "bvh_slack_pixels": ">= 0",
         "spp_silhouette": ">= 0 (0 = off)",
         "background": ">= 0",
         "capacity_growth": ">= 1",

@@ -171,6 +171,7 @@ def test_refinement_improves_chamfer_and_psnr(loaded):
     for name, col in res.mesh.attrs.items():
         assert col.shape[0] == res.mesh.V, name
     assert res.stats["remesh"], "remeshing ran"
+    assert res.stats["bvh"]["kept"] > 0, "steps kept the BVH (RenderConfig.bvh_slack_pixels)"
     for key in ("render", "backward", "optimizer", "remesh", "scene_update"):
         assert res.stats["seconds"][key] > 0
 

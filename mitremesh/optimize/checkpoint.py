@@ -33,11 +33,18 @@ RESUME_FREE = ("iterations", "checkpoint_every", "deterministic")
 _FRESH = "start fresh without --resume (the new run overwrites the checkpoint)"
 
 
-def save_checkpoint(path: str | Path, mesh: Mesh, step: int, extra: dict) -> None:
-    """Write ``mesh`` (all columns), ``step`` and JSON-serializable ``extra`` to ``path``."""
-    arrays = {"positions": mesh.positions, "faces": mesh.faces}
+def save_checkpoint(
+    path: str | Path, mesh: Mesh, step: int, extra: dict, arrays: dict | None = None
+) -> None:
+    """Write ``mesh`` (all columns), ``step``, JSON-serializable ``extra`` and the named
+    numpy ``arrays`` (returned as ``extra["arrays"]`` by :func:`load_checkpoint`) to
+    ``path``."""
+    out = {"positions": mesh.positions, "faces": mesh.faces}
     for k, v in mesh.attrs.items():
-        arrays[f"attr.{k}"] = v
+        out[f"attr.{k}"] = v
+    for k, v in (arrays or {}).items():
+        out[f"extra.{k}"] = v
+    arrays = out
     meta = {"version": VERSION, "step": int(step), "rules": mesh.rules, "extra": extra}
     buf = io.BytesIO()
     np.savez(buf, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
@@ -67,11 +74,12 @@ def load_checkpoint(path: str | Path) -> tuple[Mesh, int, dict]:
             meta = json.loads(bytes(z["__meta__"]).decode())
             attrs = {k[5:]: z[k] for k in z.files if k.startswith("attr.")}
             mesh = Mesh(z["positions"], z["faces"], attrs, meta.get("rules", {}))
+            arrays = {k[6:]: z[k] for k in z.files if k.startswith("extra.")}
     except _DAMAGED as e:
         raise _damaged(path, e) from None
     if meta.get("version") != VERSION:
         raise InputError(f"{path}: checkpoint version {meta.get('version')} != {VERSION}; {_FRESH}")
-    return mesh, int(meta["step"]), meta.get("extra", {})
+    return mesh, int(meta["step"]), {**meta.get("extra", {}), "arrays": arrays}
 
 
 def read_checkpoint_meta(path: str | Path) -> dict:

@@ -28,7 +28,7 @@ from ..render.renderer import MeshRenderer
 from .checkpoint import check_resume, load_checkpoint, run_identity, save_checkpoint
 from .guard import RunawayGuard
 from .interrupt import DeferInterrupt
-from .limits import active_edge_limits, pixel_footprint, vertex_budget  # noqa: F401
+from .limits import active_edge_limits, pixel_footprint, vertex_budget
 from .losses import masked_l1, rgb_loss
 from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state
 from .regularizers import Regularizer
@@ -167,7 +167,8 @@ class _Run:
 
     ``state`` is the mesh being optimized (positions, faces, colours, optimizer columns);
     ``done`` counts the steps whose update is in ``state``. A checkpoint is ``state``,
-    ``done``, ``stats``, ``call_index`` and the timer, so a resumed run is exact.
+    ``done``, ``stats``, ``call_index``, the timer and ``bvh_anchor``, so a resumed run is
+    exact.
     """
 
     cfg: RefineConfig
@@ -204,6 +205,9 @@ class _Run:
     identity: dict = field(default_factory=dict)  # checkpoint.run_identity of the inputs
     guard: RunawayGuard | None = None
     last_checkpoint: int | None = None  # step of the checkpoint on disk
+    #: MeshScene.bvh_anchor of the next step's renderer after the last whole step: where
+    #: its BVH was built, when the next step may keep it (a resume rebuilds it there)
+    bvh_anchor: np.ndarray | None = None
 
     @property
     def use_density(self) -> bool:
@@ -249,6 +253,8 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         )
         diag = bbox_diagonal(initial.positions)
         limits = active_edge_limits(cfg, initial, [cams[i] for i in train_ids], diag)
+        footprint = pixel_footprint(initial, [cams[i] for i in train_ids])
+        renderer.scene.bvh_slack = cfg.render.bvh_slack_pixels * footprint
         budget = vertex_budget(cfg, initial, [cams[i] for i in train_ids])
         lo_lim, hi_lim = limits["lo"], limits["hi"]
         use_geo = cfg.loss.w_geo > 0
@@ -339,6 +345,9 @@ def _coarse_level(run: _Run, full: _Level) -> _Level | None:
     ]
     renderer = MeshRenderer(cams, cfg.render)
     renderer.set_background(run.background.render_color)
+    renderer.scene.bvh_slack = cfg.render.bvh_slack_pixels * pixel_footprint(
+        run.initial, [cams[i] for i in ids]
+    )
     masks = {i: small[i].mask for i in ids}
 
     def smaller(img, i):
@@ -376,6 +385,7 @@ def _start(run: _Run, resume: bool) -> None:
         run.timer.restore(extra.get("seconds", {}))
         run.budget["hit_step"] = run.stats.get("vertex_budget", {}).get("hit_step")
         run.last_checkpoint = run.done
+        run.bvh_anchor = extra["arrays"].get("bvh_anchor")
         log.info("resuming from %s at step %d", run.ckpt_path, run.done)
     else:
         run.state = run.initial.copy()
@@ -394,6 +404,10 @@ def _start(run: _Run, resume: bool) -> None:
         cfg.optim, step=run.done, total_steps=cfg.iterations, length_unit=run.diag
     )
     _topology_changed(run, resumed=resume)
+    if run.bvh_anchor is not None:  # the BVH the interrupted run's next step had
+        state = run.state
+        renderer = run.level(run.done).renderer
+        renderer.set_mesh(run.bvh_anchor, state.faces, state.attrs["color"], table=run.topology)
 
 
 def _topology_changed(run: _Run, resumed: bool = False) -> None:
@@ -473,6 +487,8 @@ def _loop(run: _Run, progress: bool) -> None:
                     if run.smoother is not None and run.smoother.lam != _smooth_lambda(run):
                         _topology_changed(run)  # the coarse phase ended between remeshes
                     run.guard.check(run.state.positions, run.done, _kept(run))
+                    scene = run.level(run.done).renderer.scene
+                    run.bvh_anchor = scene.bvh_anchor(run.state.faces)
                     if cfg.checkpoint_every > 0 and run.done % cfg.checkpoint_every == 0:
                         _checkpoint(run)
             bar.set_postfix(loss=f"{terms['total']:.4f}", V=run.state.V)
@@ -636,7 +652,8 @@ def _checkpoint(run: _Run) -> None:
             "seconds": {**run.timer.seconds, "elapsed": run.timer.total()},
             "identity": run.identity,
         }
-        save_checkpoint(run.ckpt_path, run.state, run.done, extra)
+        arrays = {} if run.bvh_anchor is None else {"bvh_anchor": run.bvh_anchor}
+        save_checkpoint(run.ckpt_path, run.state, run.done, extra, arrays)
 
 
 def _finish(run: _Run) -> RefineResult:
@@ -665,6 +682,11 @@ def _finish(run: _Run) -> RefineResult:
     prev = stats.get("nonfinite_gradient_rows", {})  # earlier segments of a resumed run
     stats["nonfinite_gradient_rows"] = {k: v + int(prev.get(k, 0)) for k, v in counts.items()}
     stats["background"] = run.background.summary()
+    stats["bvh"] = {  # this segment's (a resumed run counts from its resume)
+        "builds": sum(lv.renderer.scene.bvh_builds for lv in run.levels),
+        "kept": sum(lv.renderer.scene.bvh_kept for lv in run.levels),
+        "slack_pixels": run.cfg.render.bvh_slack_pixels,
+    }
     stats["pseudo_gt"] = run.pseudo_gt
     stats["coarse_phase"] = {
         "downscale": float(run.cfg.coarse_downscale) if run.coarse_steps else None,
