@@ -88,7 +88,7 @@ def _define_class() -> type:  # noqa: C901 - one class body
         side = dr.select(v < low, mi.UInt32(0), side)  # v < 0: beyond 0 -> 1
         return dr.maximum(-dr.minimum(low, v), 0.0), side
 
-    def _follow_faces(lagging, ray, hits):
+    def _follow_faces(lagging, ray, hits, walk: bool = True):
         """Move the hits of a lagging BVH onto the mesh's current triangles, in place;
         returns the mask of the hits that followed.
 
@@ -101,7 +101,8 @@ def _define_class() -> type:  # noqa: C901 - one class body
         it (at most ``LAG_WALK_STEPS`` faces). A hit still more than
         ``LAG_BARYCENTRIC_TOL`` (in barycentrics) outside its face, where the mesh has
         moved across a ray that grazes it, stays where the BVH put it, on the current
-        vertices, and loses its derivatives.
+        vertices, and loses its derivatives. ``walk=False``: the hits have followed
+        already (a render's, replayed by its backward pass); only the mask is made.
         """
         mesh, _, across = lagging
         with dr.suspend_grad():
@@ -109,16 +110,16 @@ def _define_class() -> type:  # noqa: C901 - one class body
             u, v, t = _plane_hit(mesh, hits.prim_index, ray, hit)
             face = hits.prim_index
             out, side = _outside(u, v)
-            for _ in range(LAG_WALK_STEPS):  # onto the face across the edge it crossed
-                walk = hit & (out > 0)
-                face2 = dr.gather(mi.UInt32, across, face * 3 + side, walk)
-                walk &= face2 != face
-                u2, v2, t2 = _plane_hit(mesh, face2, ray, walk)
+            for _ in range(LAG_WALK_STEPS if walk else 0):  # across the edges crossed
+                go = hit & (out > 0)
+                face2 = dr.gather(mi.UInt32, across, face * 3 + side, go)
+                go &= face2 != face
+                u2, v2, t2 = _plane_hit(mesh, face2, ray, go)
                 out2, side2 = _outside(u2, v2)
-                walk &= (out2 < out) & (t2 > 0)
-                face = dr.select(walk, face2, face)
-                u, v, t = dr.select(walk, u2, u), dr.select(walk, v2, v), dr.select(walk, t2, t)
-                out, side = dr.select(walk, out2, out), dr.select(walk, side2, side)
+                go &= (out2 < out) & (t2 > 0)
+                face = dr.select(go, face2, face)
+                u, v, t = dr.select(go, u2, u), dr.select(go, v2, v), dr.select(go, t2, t)
+                out, side = dr.select(go, out2, out), dr.select(go, side2, side)
             on = hit & (out <= LAG_BARYCENTRIC_TOL) & (t > 0) & dr.isfinite(t)
             hits.prim_index = dr.select(on, face, hits.prim_index)
             hits.prim_uv = dr.select(on, mi.Point2f(u, v), hits.prim_uv)
@@ -301,9 +302,12 @@ def _define_class() -> type:  # noqa: C901 - one class body
                 ray, _, pos = self.sample_rays(scene, sensor, sampler)
                 width = sensor.film().crop_size()[0]
                 pixel = mi.UInt32(dr.floor(pos.y)) * width + mi.UInt32(dr.floor(pos.x))
+                followed = hits is not None
                 if hits is None:
                     hits = scene.ray_intersect_preliminary(ray, coherent=True)
-                on = None if lagging is None else _follow_faces(lagging, ray, hits)
+                on = None
+                if lagging is not None:
+                    on = _follow_faces(lagging, ray, hits, walk=not followed)
             with dr.resume_grad(when=attached):
                 si = hits.compute_surface_interaction(ray, flags)
                 values = self.shade(si, mi.Bool(True), sensor)
