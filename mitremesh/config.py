@@ -231,7 +231,9 @@ class RenderConfig:
             this many pixels (at the initial mesh's depth) from where it was built; in
             between, the hits move onto their faces' current triangles and the silhouette
             visibility is traced on the BVH's positions (``MeshScene.update``). 0 = a
-            rebuild every step. Allowed: >= 0.
+            rebuild every step. At 307k vertices 0.1 takes a step from 0.52 to 0.45 s; on
+            the dense band run (105k vertices) 0.1 kept the Chamfer distance (0.000918
+            against 0.000917) and 0.25 cost 1.5 % of it. Allowed: >= 0.
     """
 
     variant: str | None = None
