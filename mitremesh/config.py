@@ -234,6 +234,11 @@ class RenderConfig:
             rebuild every step. At 307k vertices 0.1 takes a step from 0.52 to 0.45 s; on
             the dense band run (105k vertices) 0.1 kept the Chamfer distance (0.000918
             against 0.000917) and 0.25 cost 1.5 % of it. Allowed: >= 0.
+        bvh_slack_min_faces: meshes with fewer faces rebuild the BVH every step, whatever
+            ``bvh_slack_pixels``: there a build costs less than the hit walk saves (the
+            demo, 40k faces: 22-23 s either way, Chamfer 0.00086 with a build every step
+            and 0.00089-0.00090 with the slack; DTU scan 65 at 400x300, 138k faces: 0.267
+            and 0.264 s a step). Allowed: >= 0.
     """
 
     variant: str | None = None
@@ -244,10 +249,12 @@ class RenderConfig:
     capacity_growth: float = 1.25
     normal_space: Literal["world", "camera"] = "world"
     bvh_slack_pixels: float = 0.1
+    bvh_slack_min_faces: int = 200_000
 
     RANGES: ClassVar[dict[str, str]] = {
         "spp": ">= 1",
         "bvh_slack_pixels": ">= 0",
+        "bvh_slack_min_faces": ">= 0",
         "spp_silhouette": ">= 0 (0 = off)",
         "background": ">= 0",
         "capacity_growth": ">= 1",

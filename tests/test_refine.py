@@ -53,6 +53,7 @@ def _small_cfg(iterations: int) -> RefineConfig:
     cfg.remesh_every = 8
     cfg.checkpoint_every = 0
     cfg.deterministic = True
+    cfg.render.bvh_slack_min_faces = 0  # the lagging BVH on this small mesh too (resumes)
     return cfg
 
 

@@ -59,12 +59,13 @@ def test_moving_past_the_slack_rebuilds_the_bvh():
     assert len(r.scene.edge_source()) == 3  # no lagging positions for the silhouettes
 
 
-@pytest.mark.parametrize("change", ["no gradients", "new topology", "no slack"])
+@pytest.mark.parametrize("change", ["no gradients", "new topology", "no slack", "few faces"])
 def test_updates_that_rebuild_the_bvh(change):
     v, f, c = sphere(2)
     moved = v + np.array([0.01 * PIXEL, 0, 0])
     r = MeshRenderer([camera(RES)])
     r.scene.bvh_slack = 0.0 if change == "no slack" else PIXEL
+    r.scene.bvh_min_faces = len(f) + 1 if change == "few faces" else 0
     r.set_mesh(v, f, c)
     if change == "new topology":
         f = f[:, [1, 2, 0]]  # same triangles, other corner order

@@ -253,8 +253,7 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         )
         diag = bbox_diagonal(initial.positions)
         limits = active_edge_limits(cfg, initial, [cams[i] for i in train_ids], diag)
-        footprint = pixel_footprint(initial, [cams[i] for i in train_ids])
-        renderer.scene.bvh_slack = cfg.render.bvh_slack_pixels * footprint
+        _lagging_bvh(renderer, cfg, pixel_footprint(initial, [cams[i] for i in train_ids]))
         budget = vertex_budget(cfg, initial, [cams[i] for i in train_ids])
         lo_lim, hi_lim = limits["lo"], limits["hi"]
         use_geo = cfg.loss.w_geo > 0
@@ -322,6 +321,13 @@ def _needs_coarse_phase(cfg: RefineConfig, sil_px: float | None) -> bool:
     return need
 
 
+def _lagging_bvh(renderer: MeshRenderer, cfg: RefineConfig, footprint: float) -> None:
+    """Let ``renderer`` keep its BVH while the vertices stay within
+    ``cfg.render.bvh_slack_pixels`` pixels (of size ``footprint``) of its build."""
+    renderer.scene.bvh_slack = cfg.render.bvh_slack_pixels * footprint
+    renderer.scene.bvh_min_faces = cfg.render.bvh_slack_min_faces
+
+
 def _coarse_level(run: _Run, full: _Level) -> _Level | None:
     """The level of the coarse phase: photos, masks and cameras divided in size by
     ``cfg.coarse_downscale`` (area averaging, as ``--downscale`` loads them), pseudo-GT
@@ -345,9 +351,7 @@ def _coarse_level(run: _Run, full: _Level) -> _Level | None:
     ]
     renderer = MeshRenderer(cams, cfg.render)
     renderer.set_background(run.background.render_color)
-    renderer.scene.bvh_slack = cfg.render.bvh_slack_pixels * pixel_footprint(
-        run.initial, [cams[i] for i in ids]
-    )
+    _lagging_bvh(renderer, cfg, pixel_footprint(run.initial, [cams[i] for i in ids]))
     masks = {i: small[i].mask for i in ids}
 
     def smaller(img, i):

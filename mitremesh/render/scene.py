@@ -291,6 +291,8 @@ class MeshScene:
         #: how far (world units) a vertex may move from where the BVH was last built
         #: before an update builds it again; 0 builds it on every update (see update())
         self.bvh_slack = 0.0
+        #: meshes with fewer faces rebuild the BVH on every update, whatever the slack
+        self.bvh_min_faces = 0
         #: BVH builds, and updates that kept the BVH, since construction
         self.bvh_builds = 0
         self.bvh_kept = 0
@@ -430,6 +432,8 @@ class MeshScene:
         no vertex is farther than ``bvh_slack`` from where the BVH was built."""
         at = self._bvh_at
         if not self.bvh_slack > 0 or at is None or at.shape != positions.shape:
+            return False
+        if self.n_faces < self.bvh_min_faces:
             return False
         d = positions - at
         offset = math.sqrt(float(np.einsum("ij,ij->i", d, d).max()))
