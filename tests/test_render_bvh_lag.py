@@ -50,6 +50,15 @@ def test_lagging_bvh_renders_and_differentiates_the_moved_mesh():
     assert abs(np.linalg.norm(g1) / np.linalg.norm(g0) - 1) < 0.03
 
 
+def test_own_ray_casts_refuse_a_lagging_bvh():
+    v, f, c = sphere(2)
+    r = _pair(PIXEL, v * 1.001, v, f, c)
+    with pytest.raises(RuntimeError, match="lags"):
+        r.visibility(0)
+    r.set_mesh(v * 1.001, f, c, requires_grad=False)  # rebuilds
+    assert r.visibility(0).any()
+
+
 def test_moving_past_the_slack_rebuilds_the_bvh():
     v, f, c = sphere(2)
     r = _pair(0.1 * PIXEL, v + np.array([0.05 * PIXEL, 0, 0]), v, f, c)

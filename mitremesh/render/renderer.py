@@ -241,6 +241,7 @@ class MeshRenderer:
         (weights of the face's 2nd and 3rd vertex) of the ray through each pixel centre."""
         from .visibility import triangle_ids
 
+        self._check_bvh("triangle_ids")
         v = self._view(view)
         return triangle_ids(self._scene.scene, self._sensors[v], self.cameras[v])
 
@@ -248,5 +249,14 @@ class MeshRenderer:
         """(V,) bool: vertex in the image, in front of the camera and not occluded."""
         from .visibility import vertex_visibility
 
+        self._check_bvh("visibility")
         v = self._view(view)
         return vertex_visibility(self._scene, self.cameras[v])
+
+    def _check_bvh(self, what: str) -> None:
+        """Ray casts of our own need the BVH of the current positions."""
+        if self._scene.bvh_offset > 0:
+            raise RuntimeError(
+                f"MeshRenderer.{what}(): the BVH lags the mesh (MeshScene.bvh_slack); "
+                "set_mesh(..., requires_grad=False) first"
+            )
