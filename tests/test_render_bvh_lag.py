@@ -33,7 +33,7 @@ def test_lagging_bvh_renders_and_differentiates_the_moved_mesh():
     a, b = fresh.render(0, seed=3), lag.render(0, seed=3)
     inside = (a["alpha"] == 1) & (b["alpha"] == 1)
     assert inside.sum() > 0.5 * (a["alpha"] > 0).sum()
-    for k, tol in (("rgb", 2e-3), ("depth", 1e-4), ("normal", 2e-3)):
+    for k, tol in (("rgb", 1e-4), ("depth", 5e-5), ("normal", 1e-4)):
         d = np.abs(a[k] - b[k]).reshape(RES, RES, -1).max(-1)
         assert d[inside].max() < tol, (k, d[inside].max())
     # the silhouette moved by a twentieth of a pixel: coverage within that along it
