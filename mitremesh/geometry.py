@@ -121,9 +121,15 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def edge_lengths(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """(E,) lengths of ``edges`` (E, 2)."""
-    p = np.ascontiguousarray(positions.T)  # (3, V): gathers along rows are cheaper
     e0, e1 = np.ascontiguousarray(edges.T)
-    d = np.take(p, e0, axis=1) - np.take(p, e1, axis=1)
+    return row_edge_lengths(np.ascontiguousarray(positions.T), e0, e1)
+
+
+def row_edge_lengths(p: np.ndarray, e0: np.ndarray, e1: np.ndarray) -> np.ndarray:
+    """(E,) lengths of the edges (``e0[i]``, ``e1[i]``) of (3, V) coordinate rows ``p``
+    (gathers along rows are cheaper than along a row-major (V, 3) array)."""
+    d = np.take(p, e0, axis=1)
+    d -= np.take(p, e1, axis=1)
     return np.sqrt((d * d).sum(axis=0))
 
 

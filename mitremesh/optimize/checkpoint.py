@@ -44,10 +44,9 @@ def save_checkpoint(
         out[f"attr.{k}"] = v
     for k, v in (arrays or {}).items():
         out[f"extra.{k}"] = v
-    arrays = out
     meta = {"version": VERSION, "step": int(step), "rules": mesh.rules, "extra": extra}
     buf = io.BytesIO()
-    np.savez(buf, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
+    np.savez(buf, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **out)
     write_bytes_atomic(path, buf.getvalue())
 
 

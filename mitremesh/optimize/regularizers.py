@@ -7,8 +7,8 @@ import scipy.sparse as sp
 
 from ..geometry import (
     EdgeTable,
-    edge_lengths,
     edge_table,
+    row_edge_lengths,
     row_products,
     scatter_add,
     uniform_laplacian,
@@ -163,9 +163,6 @@ class Regularizer:
         self.adj_mean_t = self.adj_mean.T.tocsr()
         self.scatter = corner_scatter(num_vertices, faces).astype(dtype)
 
-    def mean_edge_length(self, positions: np.ndarray) -> float:
-        return float(edge_lengths(positions, self.edges).mean())
-
     def _rows(self, positions: np.ndarray) -> np.ndarray:
         """(3, V) centred coordinates in ``dtype``: one strided pass over (V, 3)."""
         p = np.asarray(positions, dtype=np.float64)
@@ -181,10 +178,7 @@ class Regularizer:
         """
         p = self._rows(positions)
         if scale is None:
-            e0, e1 = self._edge_rows
-            d = np.take(p, e0, axis=1)
-            d -= np.take(p, e1, axis=1)
-            scale = float(np.sqrt((d * d).sum(axis=0)).mean(dtype=np.float64))
+            scale = float(row_edge_lengths(p, *self._edge_rows).mean(dtype=np.float64))
         v1, g = _laplacian_rows(p, self.lap, scale, self.lap_t)
         g = g.astype(np.float64)
         v2 = 0.0

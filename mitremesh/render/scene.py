@@ -448,9 +448,8 @@ class MeshScene:
         The mesh gets the new positions, colours and vertex normals (those of Mitsuba's
         update, :func:`mesh_vertex_normals`) without Mitsuba's update, which would build
         the BVH again. Embree keeps its own copy of the triangles of the last build, so
-        rays find the faces they hit there; Mitsuba then places each hit on its face's
-        current vertices, and with the positions differentiated recomputes the hit's
-        derivatives on them (``Mesh::compute_surface_interaction``).
+        rays find the faces they hit there, and the integrator moves each hit onto the
+        current triangles (its ``lagging`` argument, :attr:`lag`).
         """
         import drjit as dr
 
