@@ -245,11 +245,15 @@ def with_diagonal(pattern: sp.csr_matrix, values: np.ndarray, diag: np.ndarray) 
 
 
 def uniform_laplacian(
-    num_vertices: int, faces: np.ndarray, edges: np.ndarray | None = None
+    num_vertices: int,
+    faces: np.ndarray,
+    edges: np.ndarray | None = None,
+    adj: sp.csr_matrix | None = None,
 ) -> sp.csr_matrix:
     """(V, V) uniform Laplacian L = I - D^-1 A, so (L @ x)_i = x_i - mean of 1-ring
-    (``edges``: ``unique_edges(faces)[0]`` when the caller has it already)."""
-    a = adjacency(num_vertices, faces, edges)
+    (``edges``: ``unique_edges(faces)[0]``, ``adj``: :func:`adjacency`, when the caller
+    has them already)."""
+    a = adjacency(num_vertices, faces, edges) if adj is None else adj.tocsr()
     deg = np.diff(a.indptr).astype(np.float64)
     inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
     return with_diagonal(a, -inv[csr_rows(a)], (deg > 0).astype(np.float64))

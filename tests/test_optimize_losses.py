@@ -10,7 +10,12 @@ from mitremesh.geometry import uniform_laplacian
 from mitremesh.mesh import Mesh
 from mitremesh.optimize.losses import l1_loss, rgb_loss, ssim_loss
 from mitremesh.optimize.optimizer import AdaptiveOptimizer, init_state
-from mitremesh.optimize.regularizers import Regularizer, laplacian_loss, normal_consistency_loss
+from mitremesh.optimize.regularizers import (
+    Regularizer,
+    face_adjacency_mean,
+    laplacian_loss,
+    normal_consistency_loss,
+)
 
 
 def _fd_check(fun, x, grad, idx, h=1e-3, rtol=2e-2, atol=1e-6):
@@ -84,11 +89,33 @@ def test_regularizer_gradients():
     _, g = laplacian_loss(v, lap, 0.3)
     idx = rng.choice(v.size, 20, replace=False)
     _fd_check(lambda z: laplacian_loss(z, lap, 0.3)[0], v, g, idx, h=1e-5)
-    reg = Regularizer(len(v), f)
-    _, g = normal_consistency_loss(v, f, reg.adj_mean)
-    _fd_check(
-        lambda z: normal_consistency_loss(z, f, reg.adj_mean)[0], v, g, idx, h=1e-6, atol=1e-7
-    )
+    mean = face_adjacency_mean(f)
+    _, g = normal_consistency_loss(v, f, mean)
+    _fd_check(lambda z: normal_consistency_loss(z, f, mean)[0], v, g, idx, h=1e-6, atol=1e-7)
+
+
+def test_regularizer_matches_reference_and_differences():
+    """The Dr.Jit Regularizer: the numpy reference's values and gradients (float64 to
+    rounding, float32 to its precision) and a finite-difference check of its own."""
+    v, f = _icosphere(2)
+    rng = np.random.default_rng(5)
+    v = v + 0.03 * rng.normal(size=v.shape) + np.array([3.0, -2.0, 1.0])  # off-centre
+    lap = uniform_laplacian(len(v), f)
+    v_lap, g_lap = laplacian_loss(v, lap, 0.2)
+    v_nc, g_nc = normal_consistency_loss(v, f, face_adjacency_mean(f))
+    ref_g = g_lap + 0.5 * g_nc
+    for dtype, tol in ((np.float64, 1e-9), (np.float32, 1e-4)):
+        reg = Regularizer(len(v), f, dtype=dtype)
+        val, g, parts = reg(v, 0.2, 0.5)
+        assert g.shape == v.shape and g.dtype == np.float64
+        assert parts["laplacian"] == pytest.approx(v_lap, rel=tol)
+        assert parts["normal_consistency"] == pytest.approx(v_nc, rel=tol)
+        assert val == pytest.approx(v_lap + 0.5 * v_nc, rel=tol)
+        assert np.linalg.norm(g - ref_g) <= tol * np.linalg.norm(ref_g)
+    reg = Regularizer(len(v), f, dtype=np.float64)
+    _, g, _ = reg(v, 0.2, 1.0)  # (a given scale: the gradient holds the mean edge fixed)
+    idx = rng.choice(v.size, 20, replace=False)
+    _fd_check(lambda z: reg(z, 0.2, 1.0)[0], v, g, idx, h=1e-6, atol=1e-7)
 
 
 def test_normal_consistency_zero_on_plane():
@@ -102,9 +129,9 @@ def test_normal_consistency_zero_on_plane():
         idx[1:, 1:].ravel(),
     )
     f = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
-    reg = Regularizer(25, f)
-    val, _ = normal_consistency_loss(v, f, reg.adj_mean)
+    val, _ = normal_consistency_loss(v, f, face_adjacency_mean(f))
     assert val < 1e-12
+    assert Regularizer(25, f, dtype=np.float64)(v, 1.0)[2]["normal_consistency"] < 1e-12
 
 
 def test_adaptive_optimizer_descends_quadratic():

@@ -7,13 +7,14 @@ import scipy.sparse as sp
 
 from ..geometry import (
     EdgeTable,
+    adjacency,
     edge_table,
-    row_edge_lengths,
     row_products,
     scatter_add,
     uniform_laplacian,
     unique_edges,
 )
+from .jit_csr import JitCSR, download, jit_types, opaque, upload
 
 
 def laplacian_loss(
@@ -43,8 +44,8 @@ def _laplacian_rows(p: np.ndarray, lap, scale: float, lap_t=None):
     return value, grad
 
 
-def face_adjacency_mean(faces: np.ndarray, table: EdgeTable | None = None) -> sp.csr_matrix:
-    """(F, F) row-normalized face adjacency over shared edges (rows of isolated faces = 0).
+def face_links(faces: np.ndarray, table: EdgeTable | None = None) -> sp.csr_matrix:
+    """(F, F) symmetric count of the edges each pair of faces shares (0 on the diagonal).
 
     ``table``: the :func:`~mitremesh.geometry.edge_table` of ``faces`` when the caller has
     it already; on a manifold mesh its half-edge pairs give the adjacency without a sort.
@@ -62,9 +63,16 @@ def face_adjacency_mean(faces: np.ndarray, table: EdgeTable | None = None) -> sp
         a, b = fs[:-1][pair], fs[1:][pair]
     nf = len(faces)
     i, j = np.concatenate([a, b]), np.concatenate([b, a])
-    deg = np.bincount(i, minlength=nf).astype(np.float64)
-    w = 1.0 / np.maximum(deg[i], 1)
-    return sp.csr_matrix((w, (i, j)), shape=(nf, nf))
+    return sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(nf, nf))
+
+
+def face_adjacency_mean(faces: np.ndarray, table: EdgeTable | None = None) -> sp.csr_matrix:
+    """(F, F) row-normalized face adjacency over shared edges (rows of isolated faces = 0):
+    :func:`face_links` divided by each face's number of links."""
+    links = face_links(faces, table)
+    deg = np.asarray(links.sum(axis=1)).ravel()
+    links.data /= np.repeat(np.maximum(deg, 1), np.diff(links.indptr))
+    return links
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -132,16 +140,23 @@ def _normal_consistency_rows(p: np.ndarray, faces, adj_mean, adj_mean_t=None, sc
 
 
 class Regularizer:
-    """Caches the topology-dependent matrices; rebuild after every remesh.
+    """The Laplacian and normal-consistency losses of one topology, on Dr.Jit.
 
-    ``table``: the :func:`~mitremesh.geometry.edge_table` of ``faces`` when the caller has
-    it already (one table serves every topology-dependent operator of a step).
+    Builds the topology's operators once (rebuild after every remesh) and evaluates both
+    losses and their analytic gradients in ``dtype`` (float32 by default) on the
+    positions taken relative to their centroid. The terms are those of
+    :func:`laplacian_loss` and :func:`normal_consistency_loss` (the numpy reference the
+    tests compare with), but Dr.Jit fuses the element-wise passes between the sparse
+    products into a few kernels on every core: 307k vertices, one call 43 -> 13 ms in
+    isolation (60-74 ms inside a refinement step, where the renders leave the caches cold).
+    Values and gradients are returned as float64.
 
-    The losses run in ``dtype`` (float32 by default) on positions taken relative to their
-    centroid, as one (3, V) array of coordinate rows that every term reads: the passes are
-    bound by memory traffic, which float32 halves, and a regularizer's gradient needs no
-    more digits (311k vertices: 0.35 -> 0.2 s a step). Values and gradients are returned
-    as float64.
+    Args:
+        num_vertices: V. faces: (F, 3) int.
+        table: the :func:`~mitremesh.geometry.edge_table` of ``faces`` when the caller has
+            it already (one table serves every topology-dependent operator of a step).
+        dtype: float32 or float64 (for finite-difference checks).
+        adj: the (V, V) 0/1 vertex adjacency of ``faces`` when the caller has it.
     """
 
     def __init__(
@@ -150,18 +165,39 @@ class Regularizer:
         faces: np.ndarray,
         table: EdgeTable | None = None,
         dtype: type = np.float32,
+        adj: sp.csr_matrix | None = None,
     ):
+        faces = np.asarray(faces, dtype=np.int64)
         self.faces = faces
-        self.dtype = dtype
+        self.dtype = np.dtype(dtype).type
         if table is None:
-            table = edge_table(np.asarray(faces, dtype=np.int64), num_vertices)
+            table = edge_table(faces, num_vertices)
         self.edges = table.edges  # (E, 2)
-        self._edge_rows = np.ascontiguousarray(self.edges.T)  # (2, E)
-        self.lap = uniform_laplacian(num_vertices, faces, self.edges).astype(dtype)
-        self.lap_t = self.lap.T.tocsr()
-        self.adj_mean = face_adjacency_mean(faces, table).astype(dtype)
-        self.adj_mean_t = self.adj_mean.T.tocsr()
-        self.scatter = corner_scatter(num_vertices, faces).astype(dtype)
+        adj = adjacency(num_vertices, faces, self.edges) if adj is None else adj.tocsr()
+        #: the uniform Laplacian I - D^-1 A in ``dtype`` (numpy; the optimizer's own term)
+        self.lap = uniform_laplacian(num_vertices, faces, self.edges, adj=adj).astype(dtype)
+        types = jit_types(dtype)
+        self._mod, self._Float, self._UInt = types
+        Float, UInt = self._Float, self._UInt
+        deg = np.diff(adj.indptr)
+        self._vadj = JitCSR(adj, types, weighted=False)
+        self._inv_deg = upload(Float, np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0), dtype)
+        self._has_ring = upload(Float, (deg > 0).astype(dtype), dtype)
+        # The row-normalized face adjacency M = D_f^-1 A_f with A_f symmetric: M n is
+        # (A_f n) / deg_f and M^T r is A_f (r / deg_f), so one pattern serves both.
+        links = face_links(faces, table)
+        fdeg = np.asarray(links.sum(axis=1)).ravel()
+        self._fadj = JitCSR(links, types)
+        self._inv_fdeg = upload(Float, np.where(fdeg > 0, 1.0 / np.maximum(fdeg, 1), 0.0), dtype)
+        # vertex -> its corners 3 f + k (face f, corner k)
+        corners = sp.csr_matrix(
+            (np.ones(faces.size), (faces.ravel(), np.arange(faces.size))),
+            shape=(num_vertices, faces.size),
+        )
+        self._corners = JitCSR(corners, types, weighted=False)
+        self._f = [upload(UInt, faces[:, k], np.uint32) for k in range(3)]
+        self._e = [upload(UInt, self.edges[:, k], np.uint32) for k in range(2)]
+        self.n_vertices, self.n_faces = int(num_vertices), len(faces)
 
     def _rows(self, positions: np.ndarray) -> np.ndarray:
         """(3, V) centred coordinates in ``dtype``: one strided pass over (V, 3)."""
@@ -171,30 +207,80 @@ class Regularizer:
         return out
 
     def __call__(self, positions: np.ndarray, scale: float | None = None, w_nc: float = 1.0):
-        """Sum of the Laplacian and (weighted) normal-consistency losses, and gradient.
+        """Sum of the Laplacian and (weighted) normal-consistency losses, its gradient
+        (V, 3) and the parts {"laplacian", "normal_consistency"}.
 
         ``scale`` makes the Laplacian term scale-free; None takes the mean edge length of
-        ``positions`` (in ``dtype``, from the same coordinate rows).
+        ``positions`` (in ``dtype``, from the same coordinates).
         """
+        import drjit as dr
+
+        mod, Float = self._mod, self._Float
+        Vec = mod.Array3f64 if self.dtype == np.float64 else mod.Array3f
         p = self._rows(positions)
+        x = Vec(*(upload(Float, p[k], self.dtype) for k in range(3)))
+        n = max(self.n_vertices, 1)
         if scale is None:
-            scale = float(row_edge_lengths(p, *self._edge_rows).mean(dtype=np.float64))
-        v1, g = _laplacian_rows(p, self.lap, scale, self.lap_t)
-        g = g.astype(np.float64)
-        v2 = 0.0
+            d = dr.gather(Vec, x, self._e[0]) - dr.gather(Vec, x, self._e[1])
+            scale = dr.mean(dr.norm(d)) if len(self.edges) else opaque(Float, 1.0)
+        else:
+            scale = opaque(Float, float(scale))
+        # Laplacian: L x = [deg > 0] x - (A x) / deg, L^T r = [deg > 0] r - A (r / deg)
+        lx = self._has_ring * x - Vec(*self._vadj(list(x))) * self._inv_deg
+        dr.eval(lx)
+        c = 2.0 / (opaque(Float, float(n)) * scale * scale)
+        v1 = dr.sum(dr.squared_norm(lx)) * (c * 0.5)
+        g = (self._has_ring * lx - Vec(*self._vadj(list(lx * self._inv_deg)))) * c
+        v2 = None
         if w_nc > 0:
-            v2, g2 = _normal_consistency_rows(
-                p, self.faces, self.adj_mean, self.adj_mean_t, self.scatter
-            )
-            g += w_nc * g2
+            v2, g_nc = self._normal_consistency(x, Vec)
+            g += opaque(Float, float(w_nc)) * g_nc
+        dr.eval(g, v1, v2)
+        grad = np.ascontiguousarray(download(list(g)).T, dtype=np.float64)
+        v1 = float(v1[0])
+        v2 = 0.0 if v2 is None else float(v2[0])
         parts = {"laplacian": v1, "normal_consistency": v2}
-        return v1 + w_nc * v2, np.ascontiguousarray(g.T), parts
+        return v1 + w_nc * v2, grad, parts
+
+    def _normal_consistency(self, x, Vec):
+        """mean_f ||N_f - mean of its neighbours' N||^2 and its gradient (Vec of V)."""
+        import drjit as dr
+
+        Float = self._Float
+        v0 = dr.gather(Vec, x, self._f[0])
+        e1, e2 = dr.gather(Vec, x, self._f[1]) - v0, dr.gather(Vec, x, self._f[2]) - v0
+        cr = dr.cross(e1, e2)
+        norm = dr.norm(cr)
+        # zero-area faces have no normal: they take no part (no 1/0 gradient through them)
+        small = dr.maximum(dr.mean(dr.squared_norm(e1)), 1e-300) * 1e-12
+        live = norm > small
+        norm = dr.select(live, norm, 1.0)
+        nrm = dr.select(live, cr / norm, 0.0)
+        dr.eval(e1, e2, norm, nrm, live)
+        r = nrm - Vec(*self._fadj(list(nrm))) * self._inv_fdeg
+        dr.eval(r)
+        inv_nf = 1.0 / opaque(Float, float(max(self.n_faces, 1)))
+        value = dr.sum(dr.squared_norm(r)) * inv_nf
+        gn = (2.0 * inv_nf) * (r - Vec(*self._fadj(list(r * self._inv_fdeg))))
+        gn -= nrm * dr.dot(gn, nrm)  # through the normalization
+        gn = dr.select(live, gn / norm, 0.0)
+        dr.eval(gn)
+
+        def corner(j, c):  # d(N_f)/d(corner k of f) applied to gn: e2 x gn, gn x e1, ...
+            f = c // 3
+            k = c - 3 * f
+            a1, a2 = dr.gather(Vec, e1, f), dr.gather(Vec, e2, f)
+            a = dr.select(k == 1, a2, dr.select(k == 2, -a1, a1 - a2))
+            return list(dr.cross(a, dr.gather(Vec, gn, f)))
+
+        return value, Vec(*self._corners.row_sums(corner, 3))
 
 
 __all__ = [
     "Regularizer",
     "corner_scatter",
     "face_adjacency_mean",
+    "face_links",
     "laplacian_loss",
     "normal_consistency_loss",
 ]
