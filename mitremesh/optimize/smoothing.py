@@ -15,7 +15,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..geometry import adjacency, csr_rows, row_products, with_diagonal
+from ..geometry import adjacency, csr_rows, with_diagonal
+from .jit_csr import JitCSR, download, jit_types, upload
 
 
 class LaplacianSmoother:
@@ -72,14 +73,23 @@ class LaplacianSmoother:
         # CG runs on the Jacobi-scaled system S A S y = S b (x = S y, S = diag(A)^-1/2):
         # unit diagonal, so no preconditioner product per iteration.
         self.scale = 1.0 / np.sqrt(1.0 + lam * deg)  # (V,)
+        self.dtype = np.dtype(dtype).type
         off = (-lam * w) * np.take(self.scale, rows) * np.take(self.scale, adj.indices)
-        self.scaled = with_diagonal(adj, off.astype(dtype), np.ones(num_vertices, dtype))
+        self._off = sp.csr_matrix((off, adj.indices, adj.indptr), shape=adj.shape)
+        self._jit = None  # (types, JitCSR of the off-diagonal part, scale) on first solve
         self.iterations = 0  # of the last solve
 
     @property
     def matrix(self) -> sp.csr_matrix:
         """The (V, V) SPD system I + λL of the weighted graph Laplacian L (for checks)."""
         return with_diagonal(self._adj, -self.lam * self._w, 1.0 + self.lam * self._deg)
+
+    def _operator(self):
+        if self._jit is None:
+            types = jit_types(self.dtype)
+            scale = upload(types[1], self.scale, self.dtype)
+            self._jit = (types, JitCSR(self._off, types), scale)
+        return self._jit
 
     def solve(
         self, b: np.ndarray, tol: float | None = None, x0: np.ndarray | None = None
@@ -90,48 +100,55 @@ class LaplacianSmoother:
         The tolerance is on the Jacobi-scaled residual of each column; the start is ``x0``
         (V, k) when given (warm start: the solution of a nearby right-hand side, e.g. the
         previous step's) and else the Jacobi solution D⁻¹b, exact where the field is
-        locally constant. The columns run as contiguous rows of a (k, V) array with
-        in-place updates: at 57k vertices the array passes over a row-major (V, 3) array,
-        not the sparse products, set the cost.
+        locally constant. The iterations run on Dr.Jit, one array per column (each
+        iteration's element-wise work fused into the kernels of the sparse product and
+        the dot products; 307k vertices, 7 iterations: 35 -> 32 ms against numpy, 2
+        iterations 21 -> 13 ms), and stop when every column's residual is below the
+        tolerance.
         """
+        import drjit as dr
+
         b = np.asarray(b, dtype=np.float64)
         if self.lam == 0:
             return b.copy()
-        a, scale = self.scaled, self.scale
-        rhs = np.empty((b.shape[1], b.shape[0]), a.dtype)  # (k, V), scaled; one strided pass
-        np.multiply(b.T, scale, out=rhs, casting="same_kind")
+        (_, Float, _), off, scale = self._operator()
+        k = b.shape[1]
+        cols = np.ascontiguousarray(b.T)
+        rhs = [upload(Float, cols[i], self.dtype) * scale for i in range(k)]  # scaled
         if x0 is None:
-            y = rhs.copy()  # the scaled Jacobi start
+            y = [Float(c) for c in rhs]  # the scaled Jacobi start
         else:  # x = S y
-            y = np.empty_like(rhs)
-            np.divide(np.asarray(x0).T, scale, out=y, casting="same_kind")
+            x0 = np.ascontiguousarray(np.asarray(x0, dtype=np.float64).T)
+            y = [upload(Float, x0[i], self.dtype) / scale for i in range(k)]
+
+        def apply(v):  # the scaled system: unit diagonal plus the off-diagonal part
+            return [a + c for a, c in zip(v, off(v))]
 
         def dots(u, v):
-            return np.einsum("ij,ij->i", u, v)[:, None]
+            return [dr.sum(a * c) for a, c in zip(u, v)]
 
-        r = rhs - row_products(a, y)
-        p = r.copy()
-        tmp = np.empty_like(r)
+        r = [a - c for a, c in zip(rhs, apply(y))]
+        dr.eval(r, y)
+        p = list(r)
         rr = dots(r, r)
-        stop = (self.tol if tol is None else tol) ** 2 * dots(rhs, rhs)
+        tol = self.tol if tol is None else tol
+        stop = [tol * tol * d for d in dots(rhs, rhs)]
         it = 0
-        while it < self.maxiter and (rr > stop).any():
+        while it < self.maxiter and any((a > s)[0] for a, s in zip(rr, stop)):
             it += 1
-            ap = row_products(a, p)
-            pap = dots(p, ap)
-            alpha = rr / np.where(pap > 0, pap, 1.0)
-            np.multiply(p, alpha, out=tmp)
-            y += tmp
-            np.multiply(ap, alpha, out=tmp)
-            r -= tmp
+            ap = apply(p)
+            dr.eval(ap)
+            alpha = [a / dr.select(q > 0, q, 1.0) for a, q in zip(rr, dots(p, ap))]
+            y = [v + a * q for v, a, q in zip(y, alpha, p)]
+            r = [v - a * q for v, a, q in zip(r, alpha, ap)]
+            dr.eval(y, r)
             rr_new = dots(r, r)
-            p *= rr_new / np.where(rr > 0, rr, 1.0)
-            p += r
+            p = [v + (n / dr.select(o > 0, o, 1.0)) * q for v, n, o, q in zip(r, rr_new, rr, p)]
+            dr.eval(p)
             rr = rr_new
         self.iterations = it
-        out = np.empty((y.shape[1], y.shape[0]))  # (V, k) float64
-        np.multiply(y, scale, out=out.T)
-        return out
+        out = download([v * scale for v in y])  # (k, V) in dtype
+        return np.ascontiguousarray(out.T, dtype=np.float64)
 
 
 class HarmonicExtension:
