@@ -68,6 +68,31 @@ def test_moving_past_the_slack_rebuilds_the_bvh():
     assert len(r.scene.edge_source()) == 3  # no lagging positions for the silhouettes
 
 
+def test_a_few_vertices_may_pass_the_slack():
+    """Up to BVH_OUTLIER_SHARE of the vertices may move past the slack (and none past
+    BVH_OUTLIER_FACTOR times it) before the BVH is built again."""
+    from mitremesh.render.scene import BVH_OUTLIER_FACTOR, BVH_OUTLIER_SHARE
+
+    v, f, c = sphere(4)
+    slack = 0.1 * PIXEL
+    few = max(int(BVH_OUTLIER_SHARE * len(v)), 1)
+
+    def moved(count, by):
+        out = v.copy()
+        out[:count, 0] += by * slack
+        return out
+
+    r = _pair(slack, moved(few, 0.9 * BVH_OUTLIER_FACTOR), v, f, c)
+    assert (r.scene.bvh_builds, r.scene.bvh_kept) == (1, 1)
+    far = moved(few, 1.1 * BVH_OUTLIER_FACTOR)  # past the factor: a build there
+    r.set_mesh(far, f, c)
+    assert (r.scene.bvh_builds, r.scene.bvh_kept) == (2, 1)
+    many = far.copy()
+    many[: few + 1, 1] += 1.5 * slack  # one vertex more past the slack than allowed
+    r.set_mesh(many, f, c)
+    assert (r.scene.bvh_builds, r.scene.bvh_kept) == (3, 1)
+
+
 @pytest.mark.parametrize("change", ["no gradients", "new topology", "no slack", "few faces"])
 def test_updates_that_rebuild_the_bvh(change):
     v, f, c = sphere(2)

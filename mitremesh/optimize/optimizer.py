@@ -106,7 +106,7 @@ class AdaptiveOptimizer:
         self,
         mesh: Mesh,
         grad: np.ndarray,
-        lap: sp.csr_matrix,
+        lap: sp.csr_matrix | None,
         smoother: LaplacianSmoother | None = None,
         extension: HarmonicExtension | None = None,
     ) -> None:
@@ -114,7 +114,7 @@ class AdaptiveOptimizer:
 
         ``lap`` is the uniform Laplacian (I - D⁻¹A) of the current topology: the ν-scaled
         term ``w_lap·ν·(v − mean of 1-ring)`` (lengths in units of ``length_unit``) is added
-        to the gradient. With a ``smoother`` S = (I + λL)⁻¹ the step is smoothed after the
+        to the gradient (None: ``cfg.w_lap`` must be 0). With a ``smoother`` S = (I + λL)⁻¹ the step is smoothed after the
         per-vertex normalization, so the noise of the normalized directions cancels while
         smooth motion is kept; with ``cfg.smooth_gradient`` the gradient is smoothed before
         the moments too (LargeSteps' parametrization u = (I + λL)x has gradient S·∂x and
@@ -133,6 +133,8 @@ class AdaptiveOptimizer:
         m1, m2, nu = mesh.attrs["m1"], mesh.attrs["m2"], mesh.attrs["nu"]
         g = grad * unit  # unit-scene gradient
         if cfg.w_lap > 0:
+            if lap is None:
+                raise ValueError("step_positions: w_lap > 0 needs the Laplacian lap")
             g += cfg.w_lap * nu * (lap @ mesh.positions) / unit
         g = self._finite(g, "positions")
         if smoother is not None and cfg.smooth_gradient:

@@ -424,7 +424,7 @@ def _topology_changed(run: _Run, resumed: bool = False) -> None:
     state, lam = run.state, _smooth_lambda(run)
     run.topology = edge_table(state.faces, state.V)  # one table serves every operator
     adj = adjacency(state.V, state.faces, run.topology.edges)
-    run.reg = Regularizer(state.V, state.faces, run.topology)
+    run.reg = Regularizer(state.V, state.faces, run.topology, adj=adj)
     run.smoother = None
     if lam > 0:
         if not (resumed and SMOOTH_NORMALS in state.attrs):
@@ -562,7 +562,8 @@ def _commit(run: _Run, d_pos: np.ndarray, d_col: np.ndarray, terms: dict) -> Non
             terms["reg"] = cfg.loss.w_reg * r_val
             d_pos = d_pos + cfg.loss.w_reg * r_grad
         if cfg.optimize_positions:
-            run.opt.step_positions(state, d_pos, run.reg.lap, run.smoother, run.extension)
+            lap = run.reg.lap if cfg.optim.w_lap > 0 else None
+            run.opt.step_positions(state, d_pos, lap, run.smoother, run.extension)
             run.opt.average_positions(state)
         if cfg.optimize_colors:
             seen = state.attrs.get(VIEWS_SEEN)  # absent in checkpoints of older versions

@@ -165,6 +165,14 @@ def face_across(table: EdgeTable, face_capacity: int) -> np.ndarray:
     return out
 
 
+#: Vertices an update may move past ``MeshScene.bvh_slack`` and still keep the BVH: at most
+#: this share of them, none farther than BVH_OUTLIER_FACTOR times the slack. At 307k
+#: vertices a step's fastest vertex crossed the slack two or three steps before the
+#: 99.9th percentile was half-way there, and one vertex past it rebuilt the BVH.
+BVH_OUTLIER_SHARE = 1e-3
+BVH_OUTLIER_FACTOR = 2.0
+
+
 def to_drjit(cls, array: np.ndarray, dtype) -> object:
     """Copy ``array`` (flattened, as ``dtype``) into a 64-byte aligned buffer and wrap it
     as the Dr.Jit type ``cls``.
@@ -429,15 +437,20 @@ class MeshScene:
 
     def _bvh_holds(self, positions: np.ndarray) -> bool:
         """Whether the BVH of the last build still serves ``positions`` (same topology):
-        no vertex is farther than ``bvh_slack`` from where the BVH was built."""
+        no vertex is farther than ``BVH_OUTLIER_FACTOR`` times ``bvh_slack`` from where
+        the BVH was built, and at most a ``BVH_OUTLIER_SHARE`` of them farther than
+        ``bvh_slack``."""
         at = self._bvh_at
         if not self.bvh_slack > 0 or at is None or at.shape != positions.shape:
             return False
         if self.n_faces < self.bvh_min_faces:
             return False
         d = positions - at
-        offset = math.sqrt(float(np.einsum("ij,ij->i", d, d).max()))
-        if offset > self.bvh_slack:
+        d2 = np.einsum("ij,ij->i", d, d)
+        offset = math.sqrt(float(d2.max()))
+        if offset > BVH_OUTLIER_FACTOR * self.bvh_slack:
+            return False
+        if np.count_nonzero(d2 > self.bvh_slack**2) > BVH_OUTLIER_SHARE * len(d2):
             return False
         self.bvh_offset = offset
         return True
