@@ -99,7 +99,7 @@ def test_regularizer_matches_reference_and_differences():
     rounding, float32 to its precision) and a finite-difference check of its own."""
     v, f = _icosphere(2)
     rng = np.random.default_rng(5)
-    v = v + 0.03 * rng.normal(size=v.shape) + np.array([3.0, -2.0, 1.0])  # off-centre
+    v = v + 0.03 * rng.normal(size=v.shape) + np.array([300.0, -200.0, 100.0])  # far off
     lap = uniform_laplacian(len(v), f)
     v_lap, g_lap = laplacian_loss(v, lap, 0.2)
     v_nc, g_nc = normal_consistency_loss(v, f, face_adjacency_mean(f))

@@ -3,9 +3,9 @@
 numpy runs an element-wise pass at a time on one core, so a loss over 600k faces reads
 and writes a few dozen arrays of 7 MB each; Dr.Jit fuses the passes between two sparse
 products into one kernel on every core (and on the GPU under ``cuda_ad_rgb``). The mesh
-state stays in numpy: a caller uploads its (k, N) rows with :func:`upload`, runs the
-products and the element-wise work here, and takes the results back with
-:func:`download`.
+state stays in numpy: a caller uploads its columns with :func:`upload`, runs the
+products and the element-wise work here, and takes the results back as an (N, k) array
+with :func:`download`.
 
 Scalars that change from call to call must enter kernels as :func:`opaque` values:
 a Python number becomes a literal in the kernel, and every new literal compiles a new
@@ -35,18 +35,24 @@ def jit_types(dtype: type = np.float32):
 
 
 def upload(cls, array: np.ndarray, dtype) -> object:
-    """``array`` (N,) as the Dr.Jit type ``cls`` (an aligned copy, see ``to_drjit``)."""
+    """``array`` (N,) as the Dr.Jit type ``cls`` (an aligned copy, see ``to_drjit``; a
+    strided column of an (N, k) array is read in place)."""
     from ..render.scene import to_drjit
 
     return to_drjit(cls, array, dtype)
 
 
 def download(rows) -> np.ndarray:
-    """(k, N) numpy array of k Dr.Jit arrays of length N (evaluated together)."""
+    """(N, k) float64 numpy array whose columns are k Dr.Jit arrays of length N (evaluated
+    together; each column written in one pass)."""
     import drjit as dr
 
     dr.eval(*rows)
-    return np.stack([np.asarray(r) for r in rows])
+    cols = [np.asarray(r) for r in rows]
+    out = np.empty((len(cols[0]) if cols else 0, len(cols)))
+    for k, c in enumerate(cols):
+        out[:, k] = c
+    return out
 
 
 def opaque(cls, value: float):

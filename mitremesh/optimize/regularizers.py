@@ -207,13 +207,6 @@ class Regularizer:
         lap = uniform_laplacian(self.n_vertices, self.faces, self.edges, adj=self._adj)
         return lap.astype(self.dtype)
 
-    def _rows(self, positions: np.ndarray) -> np.ndarray:
-        """(3, V) centred coordinates in ``dtype``: one strided pass over (V, 3)."""
-        p = np.asarray(positions, dtype=np.float64)
-        out = np.empty((3, len(p)), self.dtype)
-        np.subtract(p.T, p.mean(axis=0)[:, None], out=out, casting="same_kind")
-        return out
-
     def __call__(self, positions: np.ndarray, scale: float | None = None, w_nc: float = 1.0):
         """Sum of the Laplacian and (weighted) normal-consistency losses, its gradient
         (V, 3) and the parts {"laplacian", "normal_consistency"}.
@@ -225,8 +218,9 @@ class Regularizer:
 
         mod, Float = self._mod, self._Float
         Vec = mod.Array3f64 if self.dtype == np.float64 else mod.Array3f
-        p = self._rows(positions)
-        x = Vec(*(upload(Float, p[k], self.dtype) for k in range(3)))
+        p = np.asarray(positions, dtype=np.float64)
+        p = p - p.mean(axis=0)  # centred in float64, then cast (far-off scenes keep digits)
+        x = Vec(*(upload(Float, p[:, k], self.dtype) for k in range(3)))
         n = max(self.n_vertices, 1)
         if scale is None:
             d = dr.gather(Vec, x, self._e[0]) - dr.gather(Vec, x, self._e[1])
@@ -244,7 +238,7 @@ class Regularizer:
             v2, g_nc = self._normal_consistency(x, Vec)
             g += opaque(Float, float(w_nc)) * g_nc
         dr.eval(g, v1, v2)
-        grad = np.ascontiguousarray(download(list(g)).T, dtype=np.float64)
+        grad = download(list(g))
         v1 = float(v1[0])
         v2 = 0.0 if v2 is None else float(v2[0])
         parts = {"laplacian": v1, "normal_consistency": v2}

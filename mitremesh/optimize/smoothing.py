@@ -113,13 +113,12 @@ class LaplacianSmoother:
             return b.copy()
         (_, Float, _), off, scale = self._operator()
         k = b.shape[1]
-        cols = np.ascontiguousarray(b.T)
-        rhs = [upload(Float, cols[i], self.dtype) * scale for i in range(k)]  # scaled
+        rhs = [upload(Float, b[:, i], self.dtype) * scale for i in range(k)]  # scaled
         if x0 is None:
             y = [Float(c) for c in rhs]  # the scaled Jacobi start
         else:  # x = S y
-            x0 = np.ascontiguousarray(np.asarray(x0, dtype=np.float64).T)
-            y = [upload(Float, x0[i], self.dtype) / scale for i in range(k)]
+            x0 = np.asarray(x0)
+            y = [upload(Float, x0[:, i], self.dtype) / scale for i in range(k)]
 
         def apply(v):  # the scaled system: unit diagonal plus the off-diagonal part
             return [a + c for a, c in zip(v, off(v))]
@@ -147,8 +146,7 @@ class LaplacianSmoother:
             dr.eval(p)
             rr = rr_new
         self.iterations = it
-        out = download([v * scale for v in y])  # (k, V) in dtype
-        return np.ascontiguousarray(out.T, dtype=np.float64)
+        return download([v * scale for v in y])
 
 
 class HarmonicExtension:

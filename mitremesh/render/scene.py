@@ -181,12 +181,15 @@ def to_drjit(cls, array: np.ndarray, dtype) -> object:
     alignment, so arrays of varying alignment would compile new kernels; the copy also
     keeps the caller's array from aliasing renderer state.
     """
-    a = np.asarray(array, dtype=dtype).ravel()
-    slack = 64 // a.itemsize
+    a = np.asarray(array)
+    if a.ndim != 1:
+        a = a.ravel()
+    itemsize = np.dtype(dtype).itemsize
+    slack = 64 // itemsize
     buf = np.empty(a.size + slack, dtype=dtype)
-    off = (-buf.ctypes.data % 64) // a.itemsize
+    off = (-buf.ctypes.data % 64) // itemsize
     out = buf[off : off + a.size]
-    out[...] = a
+    out[...] = a  # one pass: the cast and a strided source (a column) included
     return cls(out)
 
 
