@@ -149,8 +149,9 @@ class Regularizer:
     positions taken relative to their centroid. The terms are those of
     :func:`laplacian_loss` and :func:`normal_consistency_loss` (the numpy reference the
     tests compare with), but Dr.Jit fuses the element-wise passes between the sparse
-    products into a few kernels on every core: 307k vertices, one call 43 -> 13 ms in
-    isolation (60-74 ms inside a refinement step, where the renders leave the caches cold).
+    products into a few kernels on every core: 307k vertices, one call 45 -> 22 ms in
+    isolation, 62-74 -> 28 ms inside a refinement step (where the renders leave the
+    caches cold).
     Values and gradients are returned as float64.
 
     Args:
