@@ -293,7 +293,26 @@ def uniform_laplacian(
 
 
 def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return positions.min(axis=0), positions.max(axis=0)
+    """(lo, hi) of (N, k) points, a column at a time: numpy's reductions along axis 0 of a
+    row-major array are not vectorized (307k x 3: 6.3 ms against 0.3 ms)."""
+    p = np.asarray(positions)
+    cols = range(p.shape[1])
+    return np.array([p[:, k].min() for k in cols]), np.array([p[:, k].max() for k in cols])
+
+
+def column_means(values: np.ndarray) -> np.ndarray:
+    """(k,) means of the columns of (N, k) values (a column at a time, see bounding_box)."""
+    v = np.asarray(values)
+    return np.array([v[:, k].mean() for k in range(v.shape[1])])
+
+
+def nonfinite_rows(values: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows of (N, k) values that hold a NaN or infinity (one flat check
+    first: the usual all-finite case costs no per-row reduction)."""
+    v = np.asarray(values)
+    if np.isfinite(v).all():
+        return np.zeros(len(v), dtype=bool)
+    return ~np.isfinite(v).all(axis=1)
 
 
 def bbox_diagonal(positions: np.ndarray) -> float:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..geometry import bounding_box
 
 _AXES = ("x", "y", "z")
 
@@ -55,7 +56,7 @@ class RunawayGuard:
         pixel of the initial surface, :func:`.limits.vertex_budget`'s ``surface_px``),
         and ``cfg.runaway_bbox``."""
         p = np.asarray(initial_positions, np.float64)
-        lo, hi = p.min(axis=0), p.max(axis=0)
+        lo, hi = bounding_box(p)
         base = max(len(p), int(math.ceil(supported)))
         limit = int(math.ceil(cfg.runaway_vertices * base)) if cfg.runaway_vertices > 0 else 0
         diag = float(np.linalg.norm(hi - lo))
@@ -64,8 +65,8 @@ class RunawayGuard:
     def growth(self, positions: np.ndarray) -> tuple[float, str]:
         """How far (fraction of the initial diagonal) ``positions`` (V, 3) reach beyond
         the initial box, and on which sides (e.g. ``"+x, -z"``)."""
-        p = np.asarray(positions)
-        over = np.stack([self.lo - p.min(axis=0), p.max(axis=0) - self.hi]) / self.diag
+        lo, hi = bounding_box(positions)
+        over = np.stack([self.lo - lo, hi - self.hi]) / self.diag
         worst = float(over.max())
         sides = [f"{'-+'[s]}{_AXES[a]}" for s, a in zip(*np.nonzero(over > 0.5 * worst))]
         return worst, ", ".join(sides)

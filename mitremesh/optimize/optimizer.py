@@ -13,6 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..config import OptimConfig
+from ..geometry import nonfinite_rows
 from ..mesh import Mesh
 from .smoothing import HarmonicExtension, LaplacianSmoother
 
@@ -70,7 +71,7 @@ class AdaptiveOptimizer:
 
     def _finite(self, grad: np.ndarray, name: str) -> np.ndarray:
         """``grad`` (V, k) with its non-finite rows set to zero (counted, warned once)."""
-        bad = ~np.isfinite(grad).all(axis=1)
+        bad = nonfinite_rows(grad)
         if not bad.any():
             return grad
         if not any(self.dropped.values()):

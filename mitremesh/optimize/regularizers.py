@@ -10,6 +10,7 @@ import scipy.sparse as sp
 from ..geometry import (
     EdgeTable,
     adjacency,
+    column_means,
     edge_table,
     row_products,
     scatter_add,
@@ -220,7 +221,7 @@ class Regularizer:
         mod, Float = self._mod, self._Float
         Vec = mod.Array3f64 if self.dtype == np.float64 else mod.Array3f
         p = np.asarray(positions, dtype=np.float64)
-        p = p - p.mean(axis=0)  # centred in float64, then cast (far-off scenes keep digits)
+        p = p - column_means(p)  # centred in float64, then cast (far-off scenes keep digits)
         x = Vec(*(upload(Float, p[:, k], self.dtype) for k in range(3)))
         n = max(self.n_vertices, 1)
         if scale is None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import bounding_box
 from ..mesh import Mesh
 from .carry import Step
 
@@ -37,7 +38,7 @@ def morton_codes(points: np.ndarray) -> np.ndarray:
         raise ValueError(f"morton_codes: expected (N, 3) points, got {p.shape}")
     if len(p) == 0:
         return np.zeros(0, dtype=np.uint64)
-    lo, hi = p.min(axis=0), p.max(axis=0)
+    lo, hi = bounding_box(p)
     scale = ((1 << BITS) - 1) / np.maximum(hi - lo, 1e-300)
     q = ((p - lo) * scale).astype(np.uint64)  # (N, 3) cell indices
     return _spread(q[:, 0]) | (_spread(q[:, 1]) << 1) | (_spread(q[:, 2]) << 2)

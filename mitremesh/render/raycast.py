@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..backend import ensure, keys, track
+from ..geometry import bbox_diagonal
 from ..io.camera import Camera
 
 
@@ -38,7 +39,7 @@ class MeshRaycaster:
         params[keys.FACES] = mi.UInt32(faces.astype(np.uint32).ravel())
         params.update()
         self.scene = mi.load_dict({"type": "scene", "mesh": mesh})
-        self.scale = float(np.linalg.norm(positions.max(axis=0) - positions.min(axis=0)))
+        self.scale = bbox_diagonal(positions)
 
     def pixel_hits(self, cam: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """First hit of the ray through each pixel centre (see :func:`first_hits`).

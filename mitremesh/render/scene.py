@@ -36,7 +36,7 @@ import numpy as np
 
 from .. import backend
 from ..backend import keys
-from ..geometry import EdgeTable, edge_table
+from ..geometry import EdgeTable, bounding_box, edge_table, nonfinite_rows
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,7 @@ def pad_mesh(
     pos = np.empty((vertex_capacity, 3), np.float32)
     pos[:n_v] = positions
     pos[n_v:] = positions[0]
-    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    lo, hi = bounding_box(positions)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     pos[-1] = hi + SINK_DISTANCE * diag  # the sink
     col = np.zeros((vertex_capacity, 3), np.float32)
@@ -596,7 +596,7 @@ class MeshScene:
         # Coincident vertices (zero-length edges) make the smooth-normal derivative 0/0 at
         # the vertices of that face; such rows carry no usable direction and are dropped.
         for k, g in enumerate(out):
-            bad = ~np.isfinite(g).all(axis=1)
+            bad = nonfinite_rows(g)
             if bad.any():
                 g[bad] = 0.0
                 self.nonfinite_rows[k] += int(bad.sum())
