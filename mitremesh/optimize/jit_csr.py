@@ -79,9 +79,8 @@ class JitCSR:
 
     def __init__(self, matrix: sp.spmatrix, types, weighted: bool = True):
         m = sp.csr_matrix(matrix)
-        mod, self.Float, self.UInt = types
+        _, self.Float, self.UInt = types
         self.shape = m.shape
-        self.nnz = m.nnz
         indptr = m.indptr.astype(np.uint32)
         self._start = upload(self.UInt, indptr[:-1], np.uint32)
         self._end = upload(self.UInt, indptr[1:], np.uint32)
