@@ -224,7 +224,7 @@ def test_harmonic_extension_interpolates_the_seen_steps():
 
 @pytest.mark.parametrize("rows", [1, 3])
 def test_threaded_row_products_equal_the_plain_products_bit_for_bit(rows):
-    """The products the CG solves and regularizers use: above THREADED_NNZ they run in
+    """The products of the numpy reference regularizers: above THREADED_NNZ they run in
     row blocks on the thread pool, and every entry is still the same scipy product."""
     import scipy.sparse as sp
 

@@ -115,8 +115,8 @@ class AdaptiveOptimizer:
 
         ``lap`` is the uniform Laplacian (I - D⁻¹A) of the current topology: the ν-scaled
         term ``w_lap·ν·(v − mean of 1-ring)`` (lengths in units of ``length_unit``) is added
-        to the gradient (None: ``cfg.w_lap`` must be 0). With a ``smoother`` S = (I + λL)⁻¹ the step is smoothed after the
-        per-vertex normalization, so the noise of the normalized directions cancels while
+        to the gradient (None: ``cfg.w_lap`` must be 0). With a ``smoother``
+        S = (I + λL)⁻¹ the step is smoothed after the per-vertex normalization, so the noise of the normalized directions cancels while
         smooth motion is kept; with ``cfg.smooth_gradient`` the gradient is smoothed before
         the moments too (LargeSteps' parametrization u = (I + λL)x has gradient S·∂x and
         step S·Δu). Smoothing the gradient leaks a small share of it to vertices no view

@@ -20,31 +20,21 @@ from ..geometry import (
 from .jit_csr import JitCSR, download, jit_types, opaque, upload
 
 
-def laplacian_loss(
-    positions: np.ndarray,
-    lap: sp.csr_matrix,
-    scale: float = 1.0,
-    lap_t: sp.csr_matrix | None = None,
-):
-    """mean_i ‖(L v)_i‖² / scale² and its gradient (V, 3).
+def laplacian_loss(positions: np.ndarray, lap: sp.csr_matrix, scale: float = 1.0):
+    """mean_i ‖(L v)_i‖² / scale² and its gradient (V, 3): the numpy reference of
+    :class:`Regularizer`'s Laplacian term.
 
     Args:
         positions: (V, 3). lap: (V, V) uniform Laplacian (geometry.uniform_laplacian).
         scale: a length (e.g. the mean edge length) that makes the loss scale-free.
-        lap_t: ``lap.T`` as CSR, when cached (a CSR product is faster than a CSC one).
     """
-    value, grad = _laplacian_rows(np.ascontiguousarray(positions.T), lap, scale, lap_t)
-    return value, np.ascontiguousarray(grad.T)
-
-
-def _laplacian_rows(p: np.ndarray, lap, scale: float, lap_t=None):
-    """:func:`laplacian_loss` on (3, V) coordinates, one row per axis: (value, (3, V))."""
+    p = np.ascontiguousarray(positions.T)  # (3, V), one row per axis
     n = max(p.shape[1], 1)
     lv = row_products(lap, p)
     value = float((lv * lv).sum(dtype=np.float64) / (n * scale**2))
-    grad = row_products(lap.T.tocsr() if lap_t is None else lap_t, lv)
+    grad = row_products(lap.T.tocsr(), lv)
     grad *= 2.0 / (n * scale**2)
-    return value, grad
+    return value, np.ascontiguousarray(grad.T)
 
 
 def face_links(faces: np.ndarray, table: EdgeTable | None = None) -> sp.csr_matrix:
@@ -85,36 +75,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def corner_scatter(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
-    """(V, 3F) 0/1 matrix summing per-corner rows ordered (corner 1, corner 2, corner 0)
-    into their vertices: the scatter of :func:`normal_consistency_loss`, cached."""
-    idx = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    cols = np.arange(len(idx))
-    return sp.csr_matrix((np.ones(len(idx)), (idx, cols)), shape=(num_vertices, len(idx)))
-
-
-def normal_consistency_loss(
-    positions: np.ndarray,
-    faces: np.ndarray,
-    adj_mean: sp.csr_matrix,
-    adj_mean_t: sp.csr_matrix | None = None,
-    scatter: sp.csr_matrix | None = None,
-):
-    """mean_f ‖N_f − N̄_f‖² (N̄_f: mean unit normal of the edge-adjacent faces), gradient (V, 3).
-
-    ``adj_mean_t`` (``adj_mean.T`` as CSR) and ``scatter`` (:func:`corner_scatter`) are
-    optional caches of topology-only operators (see :class:`Regularizer`). The work runs on
-    (3, F) arrays, one row per coordinate: on row-major (F, 3) arrays the element-wise
-    passes, not the sparse products, cost most of the time.
-    """
-    value, grad = _normal_consistency_rows(
-        np.ascontiguousarray(positions.T), faces, adj_mean, adj_mean_t, scatter
-    )
-    return value, np.ascontiguousarray(grad.T)
-
-
-def _normal_consistency_rows(p: np.ndarray, faces, adj_mean, adj_mean_t=None, scatter=None):
-    """:func:`normal_consistency_loss` on (3, V) coordinates: (value, (3, V) gradient)."""
+def normal_consistency_loss(positions: np.ndarray, faces: np.ndarray, adj_mean: sp.csr_matrix):
+    """mean_f ‖N_f − N̄_f‖² (N̄_f: mean unit normal of the edge-adjacent faces), gradient
+    (V, 3): the numpy reference of :class:`Regularizer`'s normal-consistency term
+    (``adj_mean``: :func:`face_adjacency_mean`). The work runs on (3, F) arrays, one row
+    per coordinate."""
+    p = np.ascontiguousarray(positions.T)
     f0, f1, f2 = np.ascontiguousarray(faces.T)
     v0 = np.take(p, f0, axis=1)  # (np.take: 5x faster than p[:, f0] for this shape)
     e1, e2 = np.take(p, f1, axis=1) - v0, np.take(p, f2, axis=1) - v0
@@ -127,19 +93,15 @@ def _normal_consistency_rows(p: np.ndarray, faces, adj_mean, adj_mean_t=None, sc
     r = n - row_products(adj_mean, n)  # (3, F) residual N_f - mean of neighbours
     nf = max(len(faces), 1)
     value = float((r * r).sum() / nf)
-    gn = (2.0 / nf) * (
-        r - row_products(adj_mean.T.tocsr() if adj_mean_t is None else adj_mean_t, r)
-    )
+    gn = (2.0 / nf) * (r - row_products(adj_mean.T.tocsr(), r))
     gn -= n * (gn * n).sum(axis=0)  # through the normalization
     gn /= norm
     gn *= live  # dead faces: n = 0 above, and no gradient through them
     g1 = _cross(e2, gn)
     g2 = _cross(gn, e1)
     corners = np.concatenate([g1, g2, -(g1 + g2)], axis=1)  # (3, 3F)
-    if scatter is not None:
-        return value, row_products(scatter, corners)
     idx = np.concatenate([f1, f2, f0])
-    return value, np.ascontiguousarray(scatter_add(idx, corners.T, p.shape[1]).T)
+    return value, scatter_add(idx, corners.T, p.shape[1])
 
 
 class Regularizer:
@@ -282,7 +244,6 @@ class Regularizer:
 
 __all__ = [
     "Regularizer",
-    "corner_scatter",
     "face_adjacency_mean",
     "face_links",
     "laplacian_loss",
