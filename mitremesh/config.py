@@ -356,6 +356,21 @@ class LossConfig:
             the good band reached 0.00136 and the good cup got worse than its start.
             Silhouettes do not show a concavity's error: a visual hull fits its masks and
             keeps the full weight. Allowed: >= 0.
+        geo_fade: (start, end) shares of the steps: both pseudo-GT weights are full until
+            ``start``, fall linearly to 0 at ``end`` and stay 0 after it ((1, 1) = full
+            weight throughout). An L1 term pulls with the same force at any distance, so
+            at full weight it held even a good start at its own errors where the photos
+            resolve better. Band, 24 views 256², good start (TSDF of noisy depth), 1000
+            steps, one run each, full weight -> (0.5, 1): the dtc limits' 105k vertices
+            Chamfer 0.00093 -> 0.00047, the pixel floor's 33.7k 0.00079 -> 0.00045
+            (without the terms 0.00030 and 0.00036). 24 views 128², 300 steps, full ->
+            (0.5, 1) / (0, 0.5): good start band -66.9 -> -68.6 / -66.1 %, bumpy -58.0 ->
+            -63.3 / -65.3 %, cup -6.4 -> -5.6 / +2.1 % (its runs spread -3.8 to
+            -8.8 %; without the terms +4.5 %: its uniformly coloured inner wall needs them
+            through the first half); coarse start band 0.00128 -> 0.00096 / 0.00089, bumpy
+            0.00098 -> 0.00091 / 0.00089, cup 0.00793 -> 0.00800 / 0.00890. Stats.json
+            records the fade's steps (``pseudo_gt["fade_steps"]``); start <= end.
+            Allowed: in [0, 1].
         trust_px: in a training view without a mask, how far (pixels of the images
             refined) the surface may grow beyond the initial mesh's rendered silhouette
             (:mod:`mitremesh.optimize.trust`): the photometric loss stops there and the
@@ -376,6 +391,7 @@ class LossConfig:
     w_normal_consistency: float = 1.0
     rgb_mask_erode: int = 1
     geo_trust_px: tuple[float, float] = (0.5, 1.5)
+    geo_fade: tuple[float, float] = (0.5, 1.0)
     trust_px: float = 3.0
 
     RANGES: ClassVar[dict[str, str]] = {
@@ -387,6 +403,7 @@ class LossConfig:
         "w_normal_consistency": ">= 0",
         "rgb_mask_erode": ">= 0",
         "geo_trust_px": ">= 0",
+        "geo_fade": "in [0, 1]",
         "trust_px": ">= 0 (0 = off)",
     }
 
@@ -394,6 +411,9 @@ class LossConfig:
         t = self.geo_trust_px
         if isinstance(t, tuple) and len(t) != 2:
             raise ConfigError(f"geo_trust_px: expected (depth, normal) >= 0, got {t}")
+        f = self.geo_fade
+        if not (isinstance(f, tuple) and len(f) == 2 and f[0] <= f[1]):
+            raise ConfigError(f"geo_fade: expected (start, end) with start <= end, got {f}")
         check_ranges(self)
 
 

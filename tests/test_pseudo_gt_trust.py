@@ -75,3 +75,36 @@ def test_a_coarse_start_weighs_its_pseudo_gt_less(mi, tmp_path_factory):
     cfg.loss.geo_trust_px = (0.0, 0.0)
     stats = refine(cap, init, cfg, progress=False).stats["pseudo_gt"]
     assert stats["w_depth"] == stats["w_normal"] == cfg.loss.w_geo
+
+
+@pytest.mark.parametrize("fade", [(0.0, 0.5), (0.5, 1.0), (0.2, 0.2)])
+def test_pseudo_gt_weights_fade_to_zero(fade):
+    from types import SimpleNamespace
+
+    from mitremesh.optimize.refine import _geo_weights
+
+    cfg = config.preset("synthetic")
+    cfg.iterations, cfg.loss.geo_fade = 200, fade
+    run = SimpleNamespace(cfg=cfg, w_geo=(0.08, 0.1))
+    w = np.array([_geo_weights(run, s) for s in range(cfg.iterations)])
+    a, b = (int(x * cfg.iterations) for x in fade)
+    assert (w[:a] == (0.08, 0.1)).all()  # full weight until the fade starts
+    assert np.all(np.diff(w[a:b], axis=0) < 0)  # then falling every step
+    assert (w[max(b - 1, a) :] == 0).all()  # and none from its end on
+    if b - a > 1:
+        assert w[a] == pytest.approx(np.array([0.08, 0.1]) * (1 - 1 / (b - a)))
+
+
+def test_no_fade_keeps_the_weights():
+    from types import SimpleNamespace
+
+    from mitremesh.optimize.refine import _geo_weights
+
+    cfg = config.preset("synthetic")
+    cfg.loss.geo_fade = (1.0, 1.0)
+    run = SimpleNamespace(cfg=cfg, w_geo=(0.08, 0.1))
+    assert all(_geo_weights(run, s) == (0.08, 0.1) for s in range(cfg.iterations))
+    with pytest.raises(ConfigError, match="geo_fade"):
+        config.LossConfig(geo_fade=(0.5, 1.5))
+    with pytest.raises(ConfigError, match="geo_fade"):
+        config.LossConfig(geo_fade=(0.6, 0.5))

@@ -291,6 +291,11 @@ def _setup(capture, mesh: Mesh, cfg: RefineConfig, out_dir, renderer) -> _Run:
         "silhouette_error_px": sil_px,
         "w_depth": run.w_geo[0],
         "w_normal": run.w_geo[1],
+        "fade_steps": (
+            [int(x * cfg.iterations) for x in cfg.loss.geo_fade]
+            if cfg.loss.geo_fade[0] < 1
+            else None
+        ),
     }
     if use_geo:
         log.info(
@@ -507,6 +512,17 @@ def _loop(run: _Run, progress: bool) -> None:
         bar.close()
 
 
+def _geo_weights(run: _Run, step: int) -> tuple[float, float]:
+    """The pseudo-GT (depth, normal) weights of 0-based ``step``: ``run.w_geo`` until the
+    share ``loss.geo_fade[0]`` of the steps, falling linearly to 0 at ``geo_fade[1]``,
+    0 after it (``geo_fade[0]`` >= 1: full weight throughout)."""
+    a, b = (float(x) * run.cfg.iterations for x in run.cfg.loss.geo_fade)
+    if run.cfg.loss.geo_fade[0] >= 1 or step < a:
+        return run.w_geo
+    f = max(0.0, 1.0 - (step + 1 - a) / max(b - a, 1.0))
+    return (run.w_geo[0] * f, run.w_geo[1] * f)
+
+
 def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
     """Render the step's views and return (dL/dpositions, dL/dcolours, loss terms)."""
     cfg, timer, state = run.cfg, run.timer, run.state
@@ -535,7 +551,7 @@ def _gradients(run: _Run, step: int) -> tuple[np.ndarray, np.ndarray, dict]:
                 terms,
                 len(views),
                 level.backgrounds[v],
-                w_geo=run.w_geo,
+                w_geo=_geo_weights(run, step),
                 trust=level.trust.get(v),
             )
         with timer("backward"):
