@@ -1,7 +1,10 @@
 """The ``density`` and ``real`` sections of ``scripts/bench_refine.py`` (issue 29): what the
 paper's mesh density costs per step, and the real DTU scan 65 capture with the dtu preset.
 
-- ``density``: a generated scene at 256², 24 views, good start (TSDF of noisy GT depth):
+- ``density``: a generated scene at 256², 24 views, good start (TSDF of noisy GT depth;
+  ``--density-scene``, default the bumpy sphere, whose bumps and grooves a few pixels wide
+  give finer edges something to follow: on the smooth band the two runs tie, Chamfer
+  0.00047 against 0.00045, 2026-12-24):
   the dense run (preset ``dtc`` with ``min_edge_pixels`` 0: edges at the paper's knee
   instead of the pixel floor, held to ``--budgets`` vertices per px² of surface) and
   the pixel-floor run (the default limits) for ``--density-iterations`` steps each;

@@ -812,7 +812,11 @@ def main(argv=None) -> int:
         default=4,
         help="runs per scale row, seeds 0..N-1 (their mean compared)",
     )
-    p.add_argument("--density-scene", default="band", help="density section: the scene")
+    p.add_argument(
+        "--density-scene",
+        default="bumpy",
+        help="density section: the scene (bumpy: bumps and grooves a few pixels wide)",
+    )
     p.add_argument("--density-iterations", type=int, default=1000, help="density: steps per run")
     p.add_argument(
         "--budgets",
