@@ -188,6 +188,7 @@ def test_resume_is_bit_for_bit(loaded, tmp_path):
         c = _small_cfg(n)
         c.optim.decay_start = 1.0
         c.coarse_until = 0.0  # the coarse phase's length, too, is a share of the total
+        c.loss.geo_fade = (1.0, 1.0)  # and the pseudo-GT terms' fade
         return c
 
     full = refine(cap, init, cfg(20), out_dir=tmp_path / "a", progress=False, renderer=renderer)
