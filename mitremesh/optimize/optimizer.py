@@ -35,6 +35,12 @@ STEP_PREV = "step_prev"
 POSITION_EMA = "pos_ema"
 
 
+def ramp(count: float, start: float, end: float) -> float:
+    """0 up to ``start``, rising linearly to 1 at ``end`` (one step when ``end`` <= ``start``
+    + 1), 1 after it: the shape of every schedule of a run (lr decay, pseudo-GT fade)."""
+    return min(1.0, max(0.0, (count - start) / max(end - start, 1.0)))
+
+
 def init_state(mesh: Mesh, ref_len: float) -> None:
     """Add zeroed optimizer columns and a constant ``ref_len`` to ``mesh`` (in place)."""
     for name, k in STATE.items():
@@ -93,10 +99,7 @@ class AdaptiveOptimizer:
         cfg = self.cfg
         if self.total_steps <= 0 or cfg.decay_start >= 1:
             return 1.0
-        start = cfg.decay_start * self.total_steps
-        if self.step_count <= start:
-            return 1.0
-        t = min(1.0, (self.step_count - start) / max(self.total_steps - start, 1))
+        t = ramp(self.step_count, cfg.decay_start * self.total_steps, self.total_steps)
         return 1.0 + t * (cfg.decay_final - 1.0)
 
     def _lr(self) -> float:

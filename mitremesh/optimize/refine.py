@@ -30,7 +30,7 @@ from .guard import RunawayGuard
 from .interrupt import DeferInterrupt
 from .limits import active_edge_limits, pixel_footprint, vertex_budget
 from .losses import masked_l1, rgb_loss
-from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state
+from .optimizer import POSITION_EMA, AdaptiveOptimizer, init_state, ramp
 from .regularizers import Regularizer
 from .report import capture_background
 from .smoothing import HarmonicExtension, LaplacianSmoother
@@ -515,11 +515,9 @@ def _loop(run: _Run, progress: bool) -> None:
 def _geo_weights(run: _Run, step: int) -> tuple[float, float]:
     """The pseudo-GT (depth, normal) weights of 0-based ``step``: ``run.w_geo`` until the
     share ``loss.geo_fade[0]`` of the steps, falling linearly to 0 at ``geo_fade[1]``,
-    0 after it (``geo_fade[0]`` >= 1: full weight throughout)."""
+    0 after it (``geo_fade[0]`` = 1: full weight throughout)."""
     a, b = (float(x) * run.cfg.iterations for x in run.cfg.loss.geo_fade)
-    if run.cfg.loss.geo_fade[0] >= 1 or step < a:
-        return run.w_geo
-    f = max(0.0, 1.0 - (step + 1 - a) / max(b - a, 1.0))
+    f = 1.0 - ramp(step + 1, a, b)
     return (run.w_geo[0] * f, run.w_geo[1] * f)
 
 
